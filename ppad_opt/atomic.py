@@ -1,0 +1,118 @@
+"""Writes that never leave half-written files or directories behind.
+
+A file is written to a uniquely named temporary sibling (``.{name}.tmp-{pid}-{random}``),
+flushed and fsynced, then moved into place with ``os.replace``; readers see either the old or
+the new content, never a mix. A directory is assembled in ``.{name}.partial-{pid}-{random}``
+and renamed into place when the ``with`` block ends without an exception. Temporary siblings are
+removed on any exception (including KeyboardInterrupt). Parent directories are created.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import secrets
+import shutil
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+__all__ = ["atomic_directory", "atomic_write_bytes", "atomic_write_json", "atomic_write_text"]
+
+
+def _sibling(path: Path, kind: str) -> Path:
+    return path.with_name(f".{path.name}.{kind}-{os.getpid()}-{secrets.token_hex(4)}")
+
+
+def _fsync_directory(directory: Path) -> None:
+    """Persist a rename in ``directory`` (best effort: not every platform can open a dir)."""
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
+    """Atomically replace (or create) the file ``path`` with ``data``; returns the path."""
+    final = Path(path)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _sibling(final, "tmp")
+    try:
+        with open(tmp, "xb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, final)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    _fsync_directory(final.parent)
+    return final
+
+
+def atomic_write_text(path: str | os.PathLike[str], text: str, encoding: str = "utf-8") -> Path:
+    """Atomically replace (or create) the file ``path`` with ``text``; returns the path."""
+    return atomic_write_bytes(path, text.encode(encoding))
+
+
+def atomic_write_json(path: str | os.PathLike[str], obj: Any, indent: int | None = None) -> Path:
+    """Atomically write ``obj`` as JSON plus a trailing newline; returns the path.
+
+    The object is serialised before anything touches the disk, so an unserialisable object
+    raises TypeError and leaves ``path`` as it was.
+    """
+    return atomic_write_text(path, json.dumps(obj, indent=indent) + "\n")
+
+
+def _remove(path: Path) -> None:
+    """Delete a file, link or directory tree (best effort for trees: the new one is in place)."""
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        path.unlink(missing_ok=True)
+
+
+@contextlib.contextmanager
+def atomic_directory(final: str | os.PathLike[str], overwrite: bool = False) -> Iterator[Path]:
+    """Build a directory under a temporary name and move it to ``final`` on success.
+
+    Yields a fresh, empty sibling directory ``.{name}.partial-{pid}-{random}`` to fill. On normal
+    exit it is renamed to ``final``. If ``final`` already exists, FileExistsError is raised
+    (checked on entry, so no work is wasted, and again on exit) unless ``overwrite`` is set, in
+    which case the old ``final`` is moved aside, the new directory renamed in, and the old one
+    deleted. On an exception the temporary directory is deleted and ``final`` is untouched.
+    """
+    target = Path(final)
+    if not overwrite and (target.exists() or target.is_symlink()):
+        raise FileExistsError(f"{target} already exists (pass overwrite=True to replace it)")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _sibling(target, "partial")
+    tmp.mkdir()
+    try:
+        yield tmp
+        if target.exists() or target.is_symlink():
+            if not overwrite:
+                raise FileExistsError(
+                    f"{target} already exists (pass overwrite=True to replace it)"
+                )
+            old = _sibling(target, "old")
+            os.rename(target, old)
+            try:
+                os.rename(tmp, target)
+            except BaseException:
+                os.rename(old, target)
+                raise
+            _remove(old)
+        else:
+            os.rename(tmp, target)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    _fsync_directory(target.parent)

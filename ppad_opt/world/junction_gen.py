@@ -1,0 +1,225 @@
+"""Junction geometry: arm trims, lane connectors and their conflicts, outlines and corners."""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ppad_opt.world.polyline import Polyline, bezier, unit
+from ppad_opt.world.road_map import Intersection, Lane, LaneKind, Road, Turn
+from ppad_opt.world.world_config import RoadMapConfig
+
+CONFLICT_DISTANCE_M = 2.6  # connector centrelines closer than this cannot be used together
+STRAIGHT_MAX_DEG = 35.0  # |heading change| below this is a straight movement
+UTURN_MIN_DEG = 150.0  # no U-turn connectors
+
+
+@dataclass(frozen=True)
+class Arm:
+    """A road end at a junction: outward_yaw points from the junction into the road."""
+
+    road_id: int
+    at_end: bool
+    outward_yaw: float
+    half_width_m: float
+
+
+def _corner_angle(arms: list[Arm], k: int) -> float:
+    """Counter-clockwise angle (0, 2 pi] from arm k to arm k+1."""
+    a = arms[(k + 1) % len(arms)].outward_yaw - arms[k].outward_yaw
+    return float(a % (2 * np.pi)) or 2 * np.pi
+
+
+def _curb_meeting(h_k: float, h_next: float, alpha: float) -> tuple[float, float] | None:
+    """Distances along arm k and arm k+1 where the left kerb of k meets the right kerb of k+1.
+
+    None when the kerbs are (nearly) parallel: the corner is then a straight kerb.
+    """
+    s = np.sin(alpha)
+    if abs(s) < 0.5:
+        return None
+    c = np.cos(alpha)
+    return (h_k * c + h_next) / s, (h_k + h_next * c) / s
+
+
+def arm_trim_distances(arms: list[Arm], cfg: RoadMapConfig) -> list[float]:
+    """Distance from the junction centre at which each arm's road segment starts [m]."""
+    n = len(arms)
+    need = [0.0] * n
+    for k in range(n):
+        meet = _curb_meeting(
+            arms[k].half_width_m, arms[(k + 1) % n].half_width_m, _corner_angle(arms, k)
+        )
+        if meet is not None:
+            need[k] = max(need[k], meet[0])
+            need[(k + 1) % n] = max(need[(k + 1) % n], meet[1])
+    return [max(x, 0.0) + cfg.corner_radius_m + 1.0 for x in need]
+
+
+def build_junction(
+    node: int,
+    center: np.ndarray,
+    arms: list[Arm],
+    roads: list[Road],
+    lanes: list[Lane],
+    cfg: RoadMapConfig,
+) -> Intersection:
+    """Create the connectors (appended to `lanes`), conflicts, outline and corner walkways."""
+    junction = Intersection(
+        id=node,
+        center=np.asarray(center, dtype=float),
+        polygon=np.zeros((0, 2)),
+        arms=[(a.road_id, a.at_end) for a in arms],
+    )
+    bend = len(arms) == 2
+    for a_in in arms:
+        for a_out in arms:
+            if a_in is not a_out:
+                _connect(
+                    junction,
+                    roads[a_in.road_id],
+                    a_in.at_end,
+                    roads[a_out.road_id],
+                    a_out.at_end,
+                    lanes,
+                    bend,
+                )
+    junction.conflicts = _conflicts(junction.connectors, lanes)
+    junction.polygon, junction.corner_walkways = _outline(arms, roads, cfg)
+    return junction
+
+
+def _incoming(road: Road, at_end: bool) -> list[int]:
+    return road.lanes_fwd if at_end else road.lanes_bwd
+
+
+def _outgoing(road: Road, at_end: bool) -> list[int]:
+    return road.lanes_bwd if at_end else road.lanes_fwd
+
+
+def _connect(
+    junction: Intersection,
+    road_in: Road,
+    in_at_end: bool,
+    road_out: Road,
+    out_at_end: bool,
+    lanes: list[Lane],
+    bend: bool,
+) -> None:
+    ins, outs = _incoming(road_in, in_at_end), _outgoing(road_out, out_at_end)
+    h0 = float(lanes[ins[0]].centerline.heading(lanes[ins[0]].length))
+    h1 = float(lanes[outs[0]].centerline.heading(0.0))
+    delta = np.rad2deg(np.angle(np.exp(1j * (h1 - h0))))
+    if abs(delta) > UTURN_MIN_DEG:
+        return
+    turn = (
+        Turn.STRAIGHT if abs(delta) < STRAIGHT_MAX_DEG else (Turn.LEFT if delta > 0 else Turn.RIGHT)
+    )
+    if bend or turn is Turn.STRAIGHT:
+        pairs = [(i, _map_index(i, len(ins), len(outs))) for i in range(len(ins))]
+    elif turn is Turn.RIGHT:
+        pairs = [(0, 0)]
+    else:
+        pairs = [(len(ins) - 1, len(outs) - 1)]
+    for i, o in pairs:
+        src, dst = lanes[ins[i]], lanes[outs[o]]
+        p0, p1 = src.centerline.xy[-1], dst.centerline.xy[0]
+        chord = float(np.linalg.norm(p1 - p0))
+        k = 1 / 3 + (0.39 - 1 / 3) * min(1.0, abs(np.deg2rad(delta)) / (np.pi / 2))
+        pts = bezier(p0, p0 + k * chord * unit(h0), p1 - k * chord * unit(h1), p1, 200)
+        conn = Lane(
+            id=len(lanes),
+            kind=LaneKind.CONNECTOR,
+            centerline=Polyline.from_points(pts).resample(0.5),
+            width_m=min(src.width_m, dst.width_m),
+            speed_limit_mps=min(src.speed_limit_mps, dst.speed_limit_mps),
+            intersection_id=junction.id,
+            turn=turn,
+            successors=[dst.id],
+            predecessors=[src.id],
+        )
+        lanes.append(conn)
+        src.successors.append(conn.id)
+        dst.predecessors.append(conn.id)
+        junction.connectors.append(conn.id)
+
+
+def _map_index(i: int, n_in: int, n_out: int) -> int:
+    """Lane index on the exit for straight/bend movements (curb side maps to curb side)."""
+    if n_out == 1 or n_in == 1:
+        return 0 if n_in == 1 else min(i, n_out - 1)
+    return int(round(i * (n_out - 1) / (n_in - 1)))
+
+
+def _conflicts(connectors: list[int], lanes: list[Lane]) -> dict[int, set[int]]:
+    """Connectors from different entry lanes that cross, touch or merge into the same exit."""
+    out: dict[int, set[int]] = {c: set() for c in connectors}
+    for n, a in enumerate(connectors):
+        for b in connectors[n + 1 :]:
+            la, lb = lanes[a], lanes[b]
+            if la.predecessors == lb.predecessors:
+                continue
+            merge = la.successors == lb.successors
+            pa, pb = la.centerline.xy, lb.centerline.xy
+            d = np.min(np.linalg.norm(pa[:, None, :] - pb[None, :, :], axis=-1))
+            if merge or d < CONFLICT_DISTANCE_M:
+                out[a].add(b)
+                out[b].add(a)
+    return out
+
+
+def _arm_frame(arm: Arm, road: Road) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(cross-section centre, outward unit u, left normal n) where the road segment begins."""
+    s = road.s_end if arm.at_end else road.s_start
+    c = road.reference.interpolate(s)
+    u = unit(arm.outward_yaw)
+    return c, u, np.array([-u[1], u[0]])
+
+
+def _corner_curve(p: np.ndarray, x: np.ndarray, q: np.ndarray, n: int = 12) -> np.ndarray:
+    """Rounded kerb from p to q with the sharp corner at x -> (n, 2)."""
+    return bezier(p, p + 0.55 * (x - p), q + 0.55 * (x - q), q, n)
+
+
+def _outline(
+    arms: list[Arm], roads: list[Road], cfg: RoadMapConfig
+) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Junction outline (counter-clockwise) and one walkway polygon per corner."""
+    outline: list[np.ndarray] = []
+    walkways: list[np.ndarray] = []
+    n = len(arms)
+    for k in range(n):
+        a, b = arms[k], arms[(k + 1) % n]
+        ca, ua, na = _arm_frame(a, roads[a.road_id])
+        cb, ub, nb = _arm_frame(b, roads[b.road_id])
+        ha, hb = a.half_width_m, b.half_width_m
+        pa_l, pb_r = ca + ha * na, cb - hb * nb
+        outline += [ca - ha * na, pa_l]
+        sw = cfg.sidewalk_width_m
+        meet = _curb_meeting(ha, hb, _corner_angle(arms, k))
+        if meet is None:
+            inner = np.stack([pa_l, pb_r])
+            outer = np.stack([pa_l + sw * na, pb_r - sw * nb])
+        else:
+            center = _junction_center(a, roads[a.road_id])
+            x = center + meet[0] * ua + ha * na
+            ta = np.linalg.norm(pa_l - center - ha * na)
+            tb = np.linalg.norm(pb_r - center + hb * nb)
+            qa = center + min(meet[0] + cfg.corner_radius_m, ta) * ua + ha * na
+            qb = center + min(meet[1] + cfg.corner_radius_m, tb) * ub - hb * nb
+            inner = np.concatenate([[pa_l], _corner_curve(qa, x, qb), [pb_r]])
+            out_meet = _curb_meeting(ha + sw, hb + sw, _corner_angle(arms, k))
+            assert out_meet is not None
+            xo = center + out_meet[0] * ua + (ha + sw) * na
+            qa_o = center + min(out_meet[0] + cfg.corner_radius_m, ta) * ua + (ha + sw) * na
+            qb_o = center + min(out_meet[1] + cfg.corner_radius_m, tb) * ub - (hb + sw) * nb
+            outer = np.concatenate(
+                [[pa_l + sw * na], _corner_curve(qa_o, xo, qb_o), [pb_r - sw * nb]]
+            )
+        outline += list(inner[1:-1])
+        walkways.append(np.concatenate([inner, outer[::-1]]))
+    return np.asarray(outline), walkways
+
+
+def _junction_center(arm: Arm, road: Road) -> np.ndarray:
+    """The junction centre = the reference end the arm belongs to."""
+    return road.reference.xy[-1] if arm.at_end else road.reference.xy[0]

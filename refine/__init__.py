@@ -1,0 +1,1 @@
+"""The optimisation refinement layer (numpy/scipy/osqp). Never imports torch."""

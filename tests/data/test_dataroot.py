@@ -1,0 +1,97 @@
+"""Dataroot layout checks: every missing or wrong piece is named in the DatarootError."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from nuscenes.can_bus.can_bus_api import NuScenesCanBus
+
+from ppad_opt.data.converter import convert
+from ppad_opt.data.dataroot import (
+    CAN_BLACKLIST,
+    TABLE_NAMES,
+    DatarootError,
+    check_dataroot,
+    open_dataroot,
+)
+from tests.data.tiny_dataroot import LOCATION, VERSION
+
+
+def test_blacklist_matches_the_devkit(tiny_root: Path) -> None:
+    assert CAN_BLACKLIST == frozenset(NuScenesCanBus(dataroot=str(tiny_root)).can_blacklist)
+
+
+def test_opens_a_complete_dataroot(tiny_root: Path) -> None:
+    nusc, maps, can = open_dataroot(tiny_root, VERSION)
+    assert len(nusc.scene) == 4 and set(maps) == {LOCATION} and can is not None
+
+
+def test_wrong_version_lists_the_versions_present(tiny_root_copy: Path) -> None:
+    (tiny_root_copy / VERSION).rename(tiny_root_copy / "v1.0-trainval")
+    with pytest.raises(DatarootError, match=r"v1.0-mini not found.*present .*: v1.0-trainval"):
+        open_dataroot(tiny_root_copy, VERSION)
+
+
+@pytest.mark.parametrize("table", TABLE_NAMES)
+def test_missing_table(tiny_root_copy: Path, table: str) -> None:
+    (tiny_root_copy / VERSION / f"{table}.json").unlink()
+    with pytest.raises(DatarootError, match=f"table .*{VERSION}/{table}.json is missing"):
+        open_dataroot(tiny_root_copy, VERSION)
+
+
+def test_missing_map_expansion(tiny_root_copy: Path) -> None:
+    (tiny_root_copy / "maps" / "expansion" / f"{LOCATION}.json").unlink()
+    with pytest.raises(DatarootError, match=f"map expansion .*expansion/{LOCATION}.json"):
+        open_dataroot(tiny_root_copy, VERSION)
+
+
+def test_missing_map_mask_png(tiny_root_copy: Path) -> None:
+    (tiny_root_copy / "maps" / "mask.png").unlink()
+    with pytest.raises(DatarootError, match="map mask .*maps/mask.png"):
+        open_dataroot(tiny_root_copy, VERSION)
+
+
+def test_broken_map_expansion_is_named(tiny_root_copy: Path) -> None:
+    path = tiny_root_copy / "maps" / "expansion" / f"{LOCATION}.json"
+    data = json.loads(path.read_text())
+    del data["lane"]
+    path.write_text(json.dumps(data))
+    with pytest.raises(DatarootError, match=f"cannot load map .*{LOCATION}.json: KeyError"):
+        open_dataroot(tiny_root_copy, VERSION)
+
+
+def test_missing_can_file_is_named(tiny_root_copy: Path, tmp_path: Path) -> None:
+    (tiny_root_copy / "can_bus" / "scene-0553_pose.json").unlink()
+    with pytest.raises(DatarootError, match="CAN bus file .*can_bus/scene-0553_pose.json"):
+        convert(tiny_root_copy, VERSION, tmp_path / "out", progress=False)
+    assert not (tmp_path / "out").exists()
+    # a split without that scene converts
+    convert(tiny_root_copy, VERSION, tmp_path / "val", split="mini_val", progress=False)
+
+
+def test_missing_can_directory(tiny_root_copy: Path) -> None:
+    for f in (tiny_root_copy / "can_bus").iterdir():
+        f.unlink()
+    (tiny_root_copy / "can_bus").rmdir()
+    with pytest.raises(DatarootError, match="CAN bus directory .*can_bus is missing"):
+        check_dataroot(tiny_root_copy, VERSION)
+    # a blacklisted scene alone needs no CAN bus directory
+    assert check_dataroot(tiny_root_copy, VERSION, scenes=["scene-0161"]) is False
+    _, _, can = open_dataroot(tiny_root_copy, VERSION, scenes=["scene-0161"])
+    assert can is None
+
+
+def test_unknown_location(tiny_root_copy: Path) -> None:
+    path = tiny_root_copy / VERSION / "log.json"
+    logs = json.loads(path.read_text())
+    logs[0]["location"] = "atlantis"
+    path.write_text(json.dumps(logs))
+    with pytest.raises(DatarootError, match="location 'atlantis'"):
+        open_dataroot(tiny_root_copy, VERSION)
+
+
+def test_not_a_directory(tmp_path: Path) -> None:
+    with pytest.raises(DatarootError, match="is not a directory"):
+        open_dataroot(tmp_path / "nothing", VERSION)
