@@ -298,8 +298,12 @@ class SampleRecord:
     lidar_to_ego / ego_to_global: (4, 4) rigid transforms of LiDAR_TOP at this keyframe.
     ego_future: 6 steps at 0.5 s of the LiDAR origin; ego_past: the 2 previous keyframes,
     oldest first. `fut_valid` is True iff all 6 future keyframes exist.
-    can_bus: (18,) VAD's CAN vector (pos, orientation, accel, rotation rate, vel, 0, 0) from
-    the last CAN 'pose' message at or before the keyframe; zeros where a scene has none.
+    can_bus: (18,) BEVFormer/VAD CAN vector: [0:3] translation and [3:7] rotation (w, x, y, z)
+    of the LIDAR_TOP keyframe's ego_pose (global), then accel [7:10], rotation rate [10:13]
+    and vel [13:16] (ego frame) of the last CAN 'pose' message at or before the keyframe
+    (zeros without one), then the ego yaw in [0, 2 pi) [16] and in degrees [17]
+    (`ppad_opt.data.ego.can_bus_vector`). extras: free-form strings (the converter stores
+    `lidar_path`, relative to the dataroot).
     """
 
     sample_token: str

@@ -18,6 +18,7 @@ import hashlib
 import importlib.metadata
 import io
 import json
+import zipfile
 from collections import OrderedDict
 from collections.abc import Sequence
 from pathlib import Path
@@ -50,8 +51,15 @@ def _sha256(data: bytes) -> str:
 
 
 def _npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
+    """A compressed `.npz` (what `np.savez_compressed` writes) with fixed zip timestamps, so
+    identical records give identical bytes and checksums; object arrays are refused."""
     buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for name, array in arrays.items():
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            with zf.open(info, "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.asanyarray(array), allow_pickle=False)
     return buf.getvalue()
 
 

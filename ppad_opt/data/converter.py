@@ -60,41 +60,58 @@ def scene_names_of_split(split: str) -> list[str]:
     return list(splits[split])
 
 
-def _pose(nusc: NuScenes, sd: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
-    """(ego_from_sensor, global_from_ego, ego_pose record) of a sample_data record."""
-    cs = nusc.get("calibrated_sensor", sd["calibrated_sensor_token"])
-    pose = nusc.get("ego_pose", sd["ego_pose_token"])
-    ego_from_sensor = rigid_transform(
-        np.asarray(cs["rotation"], float), np.asarray(cs["translation"], float)
-    )
-    global_from_ego = rigid_transform(
-        np.asarray(pose["rotation"], float), np.asarray(pose["translation"], float)
-    )
-    return ego_from_sensor, global_from_ego, pose
+def _sensor_poses(
+    nusc: NuScenes, sds: list[dict[str, Any]]
+) -> tuple[np.ndarray, np.ndarray, list[dict[str, Any]]]:
+    """(K, 4, 4) ego_from_sensor, (K, 4, 4) global_from_ego and the calibrated_sensor
+    records of K sample_data records (one batched quaternion conversion each)."""
+    cs = [nusc.get("calibrated_sensor", sd["calibrated_sensor_token"]) for sd in sds]
+    poses = [nusc.get("ego_pose", sd["ego_pose_token"]) for sd in sds]
+
+    def rigid(records: list[dict[str, Any]]) -> np.ndarray:
+        q = np.array([r["rotation"] for r in records], dtype=np.float64).reshape(-1, 4)
+        t = np.array([r["translation"] for r in records], dtype=np.float64).reshape(-1, 3)
+        return np.asarray(rigid_transform(q, t))
+
+    return rigid(cs), rigid(poses), cs
 
 
 def _cameras(
-    nusc: NuScenes, sample: dict[str, Any], lidar_from_global: np.ndarray, cfg: ConvertConfig
-) -> tuple[CameraInfo, ...]:
-    cams = []
-    for channel in cfg.cameras:
-        if channel not in sample["data"]:
-            raise DatarootError(f"sample {sample['token']} has no {channel} keyframe sample_data")
-        sd = nusc.get("sample_data", sample["data"][channel])
-        ego_from_cam, global_from_ego, _ = _pose(nusc, sd)
-        cs = nusc.get("calibrated_sensor", sd["calibrated_sensor_token"])
-        cams.append(
-            CameraInfo(
-                channel=channel,
-                image_path=sd["filename"],
-                intrinsics=np.asarray(cs["camera_intrinsic"], dtype=np.float64).reshape(3, 3),
-                sensor_to_lidar=lidar_from_global @ global_from_ego @ ego_from_cam,
-                width=int(sd["width"]),
-                height=int(sd["height"]),
-                timestamp_us=int(sd["timestamp"]),
+    nusc: NuScenes,
+    samples: list[dict[str, Any]],
+    lidar_from_global: np.ndarray,
+    cfg: ConvertConfig,
+) -> list[tuple[CameraInfo, ...]]:
+    """The cameras of each sample; sensor_to_lidar uses each image's own ego_pose.
+
+    lidar_from_global: (n, 4, 4) of the n samples.
+    """
+    sds = []
+    for sample in samples:
+        for channel in cfg.cameras:
+            if channel not in sample["data"]:
+                raise DatarootError(f"sample {sample['token']} has no {channel} keyframe image")
+            sds.append(nusc.get("sample_data", sample["data"][channel]))
+    ego_from_cam, global_from_ego, cs = _sensor_poses(nusc, sds)
+    c = len(cfg.cameras)
+    lidar_from_cam = np.repeat(lidar_from_global, c, axis=0) @ global_from_ego @ ego_from_cam
+    out = []
+    for i in range(len(samples)):
+        out.append(
+            tuple(
+                CameraInfo(
+                    channel=channel,
+                    image_path=sds[j]["filename"],
+                    intrinsics=np.asarray(cs[j]["camera_intrinsic"], np.float64).reshape(3, 3),
+                    sensor_to_lidar=lidar_from_cam[j],
+                    width=int(sds[j]["width"]),
+                    height=int(sds[j]["height"]),
+                    timestamp_us=int(sds[j]["timestamp"]),
+                )
+                for j, channel in ((i * c + k, ch) for k, ch in enumerate(cfg.cameras))
             )
         )
-    return tuple(cams)
+    return out
 
 
 def _keyframes(nusc: NuScenes, scene: dict[str, Any]) -> list[dict[str, Any]]:
@@ -120,16 +137,12 @@ def convert_scene(
     times_us = np.array([s["timestamp"] for s in samples], dtype=np.int64)
     times_s = times_us * 1e-6
     n = len(samples)
-    lidar_to_ego, ego_to_global, ego_poses, lidar_paths = [], [], [], []
-    for s in samples:
-        sd = nusc.get("sample_data", s["data"]["LIDAR_TOP"])
-        lidar_paths.append(sd["filename"])
-        e_l, g_e, pose = _pose(nusc, sd)
-        lidar_to_ego.append(e_l)
-        ego_to_global.append(g_e)
-        ego_poses.append(pose)
-    L2E, E2G = np.stack(lidar_to_ego), np.stack(ego_to_global)
+    lidar_sds = [nusc.get("sample_data", s["data"]["LIDAR_TOP"]) for s in samples]
+    L2E, E2G, _ = _sensor_poses(nusc, lidar_sds)
+    ego_poses = [nusc.get("ego_pose", sd["ego_pose_token"]) for sd in lidar_sds]
     G_L = E2G @ L2E  # (n, 4, 4) global_from_lidar
+    L_G = np.asarray(invert_rigid(G_L))  # (n, 4, 4) lidar_from_global
+    cameras = _cameras(nusc, samples, L_G, cfg)
     anns = ag.SceneAnnotations.from_nusc(nusc, tokens, cfg.max_velocity_time_diff_s)
     track = None
     if can_bus is not None and has_can_bus(scene["name"]):
@@ -140,19 +153,19 @@ def convert_scene(
     dt_s = float(np.median(np.diff(times_s))) if n > 1 else 0.5  # keyframe spacing [s]
     records = []
     for k, sample in enumerate(samples):
-        L_G = np.asarray(invert_rigid(G_L[k]))  # lidar_from_global
-        future = ego.ego_future(L_G, G_L[k + 1 : k + 1 + cfg.future_steps], cfg.future_steps, dt_s)
-        past = ego.ego_past(L_G, G_L[max(0, k - cfg.past_steps) : k], cfg.past_steps, dt_s)
+        future = ego.ego_future(
+            L_G[k], G_L[k + 1 : k + 1 + cfg.future_steps], cfg.future_steps, dt_s
+        )
+        past = ego.ego_past(L_G[k], G_L[max(0, k - cfg.past_steps) : k], cfg.past_steps, dt_s)
         t_us = int(times_us[k])
         state = None
         pose_index = None
         if track is not None:
-            lidar_from_ego = np.asarray(invert_rigid(L2E[k]))
-            state = ego.ego_state_from_can(track, t_us, lidar_from_ego, cfg)
+            state = ego.ego_state_from_can(track, t_us, L2E[k], cfg)
             pose_index = track.pose_index(t_us)
         if state is None:
             first = max(0, k - 2)
-            poses = ego.lidar_poses_2d(L_G, G_L[first : k + 1])
+            poses = ego.lidar_poses_2d(L_G[k], G_L[first : k + 1])
             state = ego.ego_state_from_poses(poses, times_s[first : k + 1], cfg)
         rows = anns.rows_of_keyframe[k]
         records.append(
@@ -174,13 +187,13 @@ def convert_scene(
                 can_bus=ego.can_bus_vector(
                     ego_poses[k]["translation"], ego_poses[k]["rotation"], track, pose_index
                 ),
-                agents=ag.agent_boxes(anns, rows, L_G),
-                agent_futures=ag.agent_futures(anns, k, L_G, cfg.future_steps, dt_s),
-                future_boxes=ag.future_boxes(anns, k, L_G, cfg.future_steps),
+                agents=ag.agent_boxes(anns, rows, L_G[k]),
+                agent_futures=ag.agent_futures(anns, k, L_G[k], cfg.future_steps, dt_s),
+                future_boxes=ag.future_boxes(anns, k, L_G[k], cfg.future_steps),
                 map_vectors=geometry.vectors(G_L[k], cfg),
-                cameras=_cameras(nusc, sample, L_G, cfg),
+                cameras=cameras[k],
                 fut_valid=n - 1 - k >= cfg.future_steps,
-                extras={"lidar_path": lidar_paths[k]},
+                extras={"lidar_path": lidar_sds[k]["filename"]},
             )
         )
     return records

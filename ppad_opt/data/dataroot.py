@@ -130,12 +130,12 @@ def check_dataroot(
     if scenes is not None:
         wanted = set(scenes)
         names = [n for n in names if n in wanted]
-    needs_can = [n for n in names if has_can_bus(n)]
     for name in names:
         if not _SCENE_NAME.match(name):
             raise DatarootError(
                 f"scene name {name!r} is not scene-NNNN (the devkit CAN API needs it)"
             )
+    needs_can = [n for n in names if has_can_bus(n)]
     can_dir = root / "can_bus"
     if not needs_can:
         return False

@@ -5,6 +5,8 @@ Planning frame = LiDAR_TOP of the current keyframe (x right, y forward, z up, me
 ego_from_lidar). Nothing here looks past the keyframe for the *status*: CAN messages are taken
 at or before its timestamp, pose differences only backwards (VAD's converter falls back to the
 next frame on a scene's first sample and to the GT future for v0; we do neither).
+Positions are the x, y of the full 3-D LiDAR frame (as VAD's); CAN velocity/acceleration are
+rotated about z only (`planar_rotation_from_ego`), which keeps the IMU's gravity out of them.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ __all__ = [
     "ego_state_from_can",
     "ego_state_from_poses",
     "lidar_poses_2d",
+    "planar_rotation_from_ego",
 ]
 
 
@@ -137,26 +140,38 @@ def command_from_future(future: Trajectory, threshold_m: float) -> Command:
     return Command.STRAIGHT
 
 
+def planar_rotation_from_ego(lidar_to_ego: np.ndarray) -> np.ndarray:
+    """(2, 2) rotation of ego-frame xy vectors into the planning frame's ground-plane axes.
+
+    Only the LiDAR's yaw in the ego frame is used (the planning frame projected on the ground,
+    as for the map patch): the small roll/pitch of a real LiDAR mount would otherwise tilt the
+    IMU's gravity (CAN accel z ~ 9.81 m/s^2) into the planar acceleration.
+    """
+    yaw = math.atan2(lidar_to_ego[1, 0], lidar_to_ego[0, 0])  # LiDAR x axis in the ego frame
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, s], [-s, c]])  # R(-yaw)
+
+
 def ego_state_from_can(
-    can: CanTrack, t_us: int, lidar_from_ego: np.ndarray, cfg: ConvertConfig
+    can: CanTrack, t_us: int, lidar_to_ego: np.ndarray, cfg: ConvertConfig
 ) -> EgoState | None:
     """Ego status from the latest CAN `pose` (and `steeranglefeedback`) message <= t_us.
 
-    Velocity, acceleration and rotation rate are rotated from the ego frame into the
-    planning frame by `lidar_from_ego` (4, 4); CAN speed = ego-frame vel x (longitudinal);
-    curvature = tan(steer / steering_ratio) / wheelbase [1/m], 0 without a steering message.
-    None when no pose message precedes the keyframe.
+    Velocity and acceleration are rotated from the ego frame into the planning frame about z
+    (`planar_rotation_from_ego` of `lidar_to_ego` (4, 4)); yaw rate = rotation_rate z;
+    CAN speed = ego-frame vel x (longitudinal); curvature = tan(steer / steering_ratio) /
+    wheelbase [1/m], 0 without a steering message. None when no pose message precedes t_us.
     """
     i = can.pose_index(t_us)
     if i is None:
         return None
-    R = lidar_from_ego[:3, :3]
+    R = planar_rotation_from_ego(lidar_to_ego)
     steer = can.steer_at(t_us)
     curvature = 0.0 if steer is None else math.tan(steer / cfg.steering_ratio) / cfg.wheelbase_m
     return EgoState(
-        velocity_mps=(R @ can.vel_mps[i])[:2],
-        accel_mps2=(R @ can.accel_mps2[i])[:2],
-        yaw_rate_rps=float((R @ can.rotation_rate_rps[i])[2]),
+        velocity_mps=R @ can.vel_mps[i, :2],
+        accel_mps2=R @ can.accel_mps2[i, :2],
+        yaw_rate_rps=float(can.rotation_rate_rps[i, 2]),
         length_m=cfg.ego_length_m,
         width_m=cfg.ego_width_m,
         can_speed_mps=float(can.vel_mps[i, 0]),

@@ -37,6 +37,7 @@ __all__ = [
     "SURFACE_LAYERS",
     "MapGeometry",
     "line_parts",
+    "patch_pose",
     "resample_polyline",
     "vectorise",
 ]

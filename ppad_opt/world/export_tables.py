@@ -52,6 +52,7 @@ __all__ = [
     "sensor_filename",
     "static_tables",
     "sweep_steps",
+    "validate_scene",
     "visibility_token",
 ]
 
@@ -87,6 +88,45 @@ def box_set(scene: SceneLog, step: int) -> BoxSet:
         category=tuple(ag.category[i] for i in ids),
         instance_id=ids,
     )
+
+
+def _attribute_family(category: str) -> str:
+    """The attribute-name prefix a category may carry ('' = none), as in nuScenes."""
+    if category in ("vehicle.bicycle", "vehicle.motorcycle"):
+        return "cycle."
+    if category.startswith("vehicle."):
+        return "vehicle."
+    return "pedestrian." if category.startswith("human.pedestrian.") else ""
+
+
+def validate_scene(scene: SceneLog) -> None:
+    """Raise ValueError unless the logs' shapes agree, every category is an official one and
+    every attribute fits its category (vehicle.* / cycle.* / pedestrian.*, none for objects)."""
+    t, ag = scene.num_steps, scene.agents
+    a = len(ag)
+    shapes = {
+        "ego.yaw": (scene.ego.yaw.shape, (t,)),
+        "agents.xy": (ag.xy.shape, (a, t, 2)),
+        "agents.yaw": (ag.yaw.shape, (a, t)),
+        "agents.present": (ag.present.shape, (a, t)),
+        "agents.attribute": (ag.attribute.shape, (a, t)),
+        "agents.size_wlh_m": (ag.size_wlh_m.shape, (a, 3)),
+        "agents.z_m": (ag.z_m.shape, (a,)),
+    }
+    for field, (got, want) in shapes.items():
+        if got != want:
+            raise ValueError(f"{scene.name}: {field} has shape {got}, expected {want}")
+    for i, category in enumerate(ag.category):
+        if category not in CATEGORY_TOKENS:
+            raise ValueError(f"{scene.name}: agent {i} has unknown category {category!r}")
+        family = _attribute_family(category)
+        for idx in np.unique(ag.attribute[i][ag.present[i]]):
+            name = ATTRIBUTE_NAMES[idx] if idx >= 0 else ""
+            if (idx >= 0) != bool(family) or not name.startswith(family):
+                raise ValueError(
+                    f"{scene.name}: agent {i} ({category}) has attribute {name or 'none'!r}; "
+                    f"expected {family + '*' if family else 'none'}"
+                )
 
 
 def visibility_token(visible_fraction: float) -> str:
@@ -190,6 +230,7 @@ def scene_tables(
 
     observations: one per keyframe (scene.keyframe_steps order); sweeps: non-key LiDAR steps.
     """
+    validate_scene(scene)
     keys = [int(k) for k in scene.keyframe_steps]
     if len(observations) != len(keys):
         raise ValueError(
@@ -262,6 +303,7 @@ def _sample_data(
     sample_of = {k: i for i, k in enumerate(keys)}
     next_key = np.asarray(keys)
     channels: list[tuple[str, int, int]] = [(c.channel, c.width, c.height) for c in rig.cameras]
+    ego_q = yaw_to_quaternion(np.asarray(scene.ego.yaw, dtype=np.float64)).tolist()
     records, poses = [], []
     for channel, width, height in [*channels, (LIDAR, 0, 0)]:
         steps = sorted({*keys, *sweeps}) if channel == LIDAR else keys
@@ -290,9 +332,7 @@ def _sample_data(
                 {
                     "token": token,
                     "timestamp": ts,
-                    "rotation": _floats(
-                        yaw_to_quaternion(np.asarray(scene.ego.yaw[step], dtype=np.float64))
-                    ),
+                    "rotation": ego_q[step],
                     "translation": [float(xy[0]), float(xy[1]), 0.0],
                 }
             )
@@ -309,11 +349,9 @@ def _annotations(
 ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     ag = scene.agents
     rows = [{int(a): r for r, a in enumerate(obs.agent_ids)} for obs in observations]
+    agent_q = yaw_to_quaternion(np.asarray(ag.yaw, dtype=np.float64)).tolist()
     instances, annotations = [], []
     for a, run, kf_idx in _annotation_runs(scene, ANNOTATION_RADIUS_M):
-        category = ag.category[a]
-        if category not in CATEGORY_TOKENS:
-            raise ValueError(f"{scene.name}: agent {a} has unknown category {category!r}")
         inst = tok("instance", a, run)
         chain = []
         for i in kf_idx:
@@ -333,9 +371,7 @@ def _annotations(
                     else [],
                     "translation": [*_floats(ag.xy[a, step]), float(ag.z_m[a])],
                     "size": _floats(ag.size_wlh_m[a]),
-                    "rotation": _floats(
-                        yaw_to_quaternion(np.asarray(ag.yaw[a, step], dtype=np.float64))
-                    ),
+                    "rotation": agent_q[a][step],
                     "num_lidar_pts": int(obs.hits_per_box[row]),
                     "num_radar_pts": 0,
                 }
@@ -345,7 +381,7 @@ def _annotations(
         instances.append(
             {
                 "token": inst,
-                "category_token": CATEGORY_TOKENS[category],
+                "category_token": CATEGORY_TOKENS[ag.category[a]],
                 "nbr_annotations": len(chain),
                 "first_annotation_token": chain[0]["token"],
                 "last_annotation_token": chain[-1]["token"],

@@ -37,6 +37,7 @@ from ppad_opt.world.export_tables import (
     sensor_filename,
     static_tables,
     sweep_steps,
+    validate_scene,
 )
 from ppad_opt.world.road_map import RoadMap
 from ppad_opt.world.scene_log import SceneLog
@@ -86,6 +87,7 @@ def _validate(
         if s.num_steps < 1 or s.keyframe_every < 1:
             raise ValueError(f"{s.name}: needs >= 1 step and keyframe_every >= 1")
         sweep_steps(s, sensor_cfg.lidar_sweeps_per_keyframe)  # raises on a bad sweep count
+        validate_scene(s)
 
 
 def _jpeg(image: np.ndarray, channel: str, cfg: SensorConfig) -> bytes:
@@ -204,7 +206,7 @@ def export_dataroot(
         tables["map"] = map_table(namespace, road_map.location, [r["token"] for r in tables["log"]])
         write_map(root, road_map, namespace, tables["map"][0]["token"])
         for name in TABLE_NAMES:
-            atomic_write_json(root / version / f"{name}.json", tables[name], indent=0)
+            atomic_write_json(root / version / f"{name}.json", tables[name])
         provenance = {
             "format": "ppad_world",
             "format_version": PROVENANCE_FORMAT,

@@ -25,7 +25,7 @@ def idm_free(v: float, v0: float, p: IdmParams) -> float:
 def idm_follow(
     v: float, v0: float, gap_m: float, dv: float, p: IdmParams, s0: float | None = None
 ) -> float:
-    """Acceleration behind an obstacle `gap_m` ahead (bumper to bumper) closing at dv = v - v_lead."""
+    """Acceleration behind an obstacle gap_m ahead (bumper to bumper) closing at v - v_lead."""
     s0 = p.min_gap_m if s0 is None else s0
     s_star = s0 + max(
         0.0, v * p.headway_s + v * dv / (2.0 * math.sqrt(p.max_accel_mps2 * p.comfort_decel_mps2))

@@ -83,7 +83,8 @@ class JunctionControl:
 
     def __init__(self, road_map: RoadMap) -> None:
         self.states = {
-            j.id: JunctionState(j, connector_ranks(j, road_map.lanes)) for j in road_map.intersections
+            j.id: JunctionState(j, connector_ranks(j, road_map.lanes))
+            for j in road_map.intersections
         }
 
     def is_granted(self, junction_id: int, vehicle: int) -> bool:

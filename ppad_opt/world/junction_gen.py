@@ -3,6 +3,7 @@
 from dataclasses import dataclass
 
 import numpy as np
+from shapely.geometry import LineString
 
 from ppad_opt.world.polyline import Polyline, bezier, unit
 from ppad_opt.world.road_map import Intersection, Lane, LaneKind, Road, Turn
@@ -84,7 +85,7 @@ def build_junction(
                     bend,
                 )
     junction.conflicts = _conflicts(junction.connectors, lanes)
-    junction.polygon, junction.corner_walkways = _outline(arms, roads, cfg)
+    junction.polygon, junction.corner_kerbs, junction.corner_walkways = _outline(arms, roads, cfg)
     return junction
 
 
@@ -116,6 +117,8 @@ def _connect(
     )
     if bend or turn is Turn.STRAIGHT:
         pairs = [(i, _map_index(i, len(ins), len(outs))) for i in range(len(ins))]
+        covered = {o for _, o in pairs}
+        pairs += [(min(o, len(ins) - 1), o) for o in range(len(outs)) if o not in covered]
     elif turn is Turn.RIGHT:
         pairs = [(0, 0)]
     else:
@@ -147,7 +150,7 @@ def _map_index(i: int, n_in: int, n_out: int) -> int:
     """Lane index on the exit for straight/bend movements (curb side maps to curb side)."""
     if n_out == 1 or n_in == 1:
         return 0 if n_in == 1 else min(i, n_out - 1)
-    return int(round(i * (n_out - 1) / (n_in - 1)))
+    return round(i * (n_out - 1) / (n_in - 1))
 
 
 def _conflicts(connectors: list[int], lanes: list[Lane]) -> dict[int, set[int]]:
@@ -182,9 +185,11 @@ def _corner_curve(p: np.ndarray, x: np.ndarray, q: np.ndarray, n: int = 12) -> n
 
 def _outline(
     arms: list[Arm], roads: list[Road], cfg: RoadMapConfig
-) -> tuple[np.ndarray, list[np.ndarray]]:
-    """Junction outline (counter-clockwise) and one walkway polygon per corner."""
+) -> tuple[np.ndarray, list[np.ndarray], list[np.ndarray]]:
+    """Junction outline (counter-clockwise), the kerb line of each corner (from arm k's left
+    kerb to arm k+1's right kerb) and the walkway polygon behind it (sidewalk-wide)."""
     outline: list[np.ndarray] = []
+    kerbs: list[np.ndarray] = []
     walkways: list[np.ndarray] = []
     n = len(arms)
     for k in range(n):
@@ -194,11 +199,9 @@ def _outline(
         ha, hb = a.half_width_m, b.half_width_m
         pa_l, pb_r = ca + ha * na, cb - hb * nb
         outline += [ca - ha * na, pa_l]
-        sw = cfg.sidewalk_width_m
         meet = _curb_meeting(ha, hb, _corner_angle(arms, k))
         if meet is None:
-            inner = np.stack([pa_l, pb_r])
-            outer = np.stack([pa_l + sw * na, pb_r - sw * nb])
+            kerb = np.stack([pa_l, pb_r])
         else:
             center = _junction_center(a, roads[a.road_id])
             x = center + meet[0] * ua + ha * na
@@ -206,18 +209,20 @@ def _outline(
             tb = np.linalg.norm(pb_r - center + hb * nb)
             qa = center + min(meet[0] + cfg.corner_radius_m, ta) * ua + ha * na
             qb = center + min(meet[1] + cfg.corner_radius_m, tb) * ub - hb * nb
-            inner = np.concatenate([[pa_l], _corner_curve(qa, x, qb), [pb_r]])
-            out_meet = _curb_meeting(ha + sw, hb + sw, _corner_angle(arms, k))
-            assert out_meet is not None
-            xo = center + out_meet[0] * ua + (ha + sw) * na
-            qa_o = center + min(out_meet[0] + cfg.corner_radius_m, ta) * ua + (ha + sw) * na
-            qb_o = center + min(out_meet[1] + cfg.corner_radius_m, tb) * ub - (hb + sw) * nb
-            outer = np.concatenate(
-                [[pa_l + sw * na], _corner_curve(qa_o, xo, qb_o), [pb_r - sw * nb]]
-            )
-        outline += list(inner[1:-1])
-        walkways.append(np.concatenate([inner, outer[::-1]]))
-    return np.asarray(outline), walkways
+            kerb = np.concatenate([[pa_l], _corner_curve(qa, x, qb), [pb_r]])
+        outline += list(kerb[1:-1])
+        kerbs.append(kerb)
+        walkways.append(_walkway_behind(kerb, cfg.sidewalk_width_m))
+    return np.asarray(outline), kerbs, walkways
+
+
+def _walkway_behind(kerb: np.ndarray, width_m: float) -> np.ndarray:
+    """(K, 2) polygon of the strip `width_m` wide on the right of a kerb line (the junction,
+    traversed counter-clockwise, is on its left); robust for acute and reflex corners."""
+    strip = LineString(kerb).buffer(-width_m, single_sided=True, join_style="mitre")
+    if strip.geom_type != "Polygon":
+        strip = max(strip.geoms, key=lambda g: g.area)
+    return np.asarray(strip.exterior.coords)[:-1]
 
 
 def _junction_center(arm: Arm, road: Road) -> np.ndarray:

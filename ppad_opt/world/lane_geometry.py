@@ -10,7 +10,8 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
-from shapely.geometry import LineString, Polygon
+from shapely.geometry import LineString, Point, Polygon
+from shapely.geometry.base import BaseGeometry
 
 from ppad_opt.world.polyline import interp_scalar
 from ppad_opt.world.road_map import LaneKind, RoadMap
@@ -98,20 +99,19 @@ class LaneTables:
                 part = line.intersection(polys[cid])
                 if part.is_empty:
                     continue
-                s_vals = [line.project(p) for g in _parts(part) for p in _endpoints(g)]
+                s_vals = [line.project(Point(c)) for g in _parts(part) for c in _ends(g)]
                 found.append(LaneCrossing(cid, min(s_vals), max(s_vals)))
             self.crossings[lane.id] = sorted(found, key=lambda c: c.s_enter)
 
 
-def _parts(geom):  # type: ignore[no-untyped-def]
+def _parts(geom: BaseGeometry) -> list[BaseGeometry]:
     return list(geom.geoms) if hasattr(geom, "geoms") else [geom]
 
 
-def _endpoints(geom):  # type: ignore[no-untyped-def]
-    from shapely.geometry import Point
-
+def _ends(geom: BaseGeometry) -> list[tuple[float, ...]]:
+    """First and last vertex of a (clipped) line piece."""
     coords = list(geom.coords)
-    return [Point(coords[0]), Point(coords[-1])]
+    return [coords[0], coords[-1]]
 
 
 def _lane_geom(xy: np.ndarray, max_lat_accel: float, decel: float) -> LaneGeom:
@@ -121,7 +121,7 @@ def _lane_geom(xy: np.ndarray, max_lat_accel: float, decel: float) -> LaneGeom:
     yaw = np.unwrap(np.arctan2(t[:, 1], t[:, 0]))
     kappa = np.gradient(yaw, s) if len(s) > 2 else np.zeros_like(s)
     # smooth curvature over ~3 m so that speed limits do not chatter
-    k = max(1, int(round(3.0 / max(float(np.mean(seg)), 1e-3))))
+    k = max(1, round(3.0 / max(float(np.mean(seg)), 1e-3)))
     if len(kappa) > k:
         kappa = np.convolve(kappa, np.ones(k) / k, mode="same")
     grid = np.arange(0.0, s[-1], CURVE_GRID_M)

@@ -33,8 +33,9 @@ class StaticAgent:
 
 
 def make_vehicle(
-    vid: int, category: str, lane: int, s: float, driver: DriverConfig, turn_probs: tuple[float, float, float],
-    rng: np.random.Generator, size: np.ndarray | None = None, is_ego: bool = False,
+    vid: int, category: str, lane: int, s: float, driver: DriverConfig,
+    turn_probs: tuple[float, float, float], rng: np.random.Generator,
+    size: np.ndarray | None = None, is_ego: bool = False,
 ) -> Vehicle:  # fmt: skip
     """A vehicle with its own IDM parameters drawn from the driver ranges."""
     cls = AGENT_CLASSES[category]
@@ -192,28 +193,48 @@ class Populator:
                 self.construction_zone(road, side, s0, s0 + 16.0)
 
     def showcase(self, ego: Vehicle) -> bool:
-        """Construction zone 15-30 m and a trailer 32-45 m ahead of the ego on its kerb side."""
+        """Every rare class in view of the ego: on its kerb side a parked motorcycle and a
+        bicycle 6-12 m ahead and a construction zone 15-29 m ahead, a trailer parked on the
+        opposite side 10-22 m ahead. Returns whether the construction zone found room."""
         lane = self.road_map.lanes[ego.lane]
         road = self.road_map.roads[lane.road_id]
-        here = self.road_map.lanes[ego.lane].centerline.interpolate(ego.s)
+        here = lane.centerline.interpolate(ego.s)
         s_ego = float(road.reference.project(here[None])[0][0])
-        for side in (-1, 1) if lane.direction > 0 else (1, -1):
-            for a, b in parking_intervals(self.road_map, road, side):
-                ahead = [(s_ego + lane.direction * k) for k in (15.0, 45.0)]
-                lo, hi = min(ahead), max(ahead)
-                if a <= lo and hi <= b:
-                    zone = (lo, lo + 14.0) if lane.direction > 0 else (hi - 14.0, hi)
-                    trailer_s = hi - 11.0 if lane.direction > 0 else lo
-                    self.construction_zone(road, side, *zone)
-                    self.park(road, side, trailer_s, "vehicle.trailer")
-                    return True
-        return False
+        kerb = -1 if lane.direction > 0 else 1
+
+        def span(d0: float, d1: float) -> tuple[float, float]:
+            a, b = s_ego + lane.direction * d0, s_ego + lane.direction * d1
+            return min(a, b), max(a, b)
+
+        def room(side: int, lo: float, hi: float) -> bool:
+            fits = any(a <= lo and hi <= b for a, b in parking_intervals(self.road_map, road, side))
+            return fits and self._free(road.id, side, lo, hi)
+
+        placed = False
+        for side in (kerb, -kerb):
+            zone = span(15.0, 29.0)
+            if not placed and room(side, zone[0] - 2.0, zone[1] + 2.0):
+                self.construction_zone(road, side, *zone)
+                placed = True
+                for cat, (d0, d1) in (
+                    ("vehicle.motorcycle", (6.0, 8.5)),
+                    ("vehicle.bicycle", (9.5, 11.5)),
+                ):
+                    lo, hi = span(d0, d1)
+                    if room(side, lo, hi):
+                        self.park(road, side, lo, cat)
+        for side in (-kerb, kerb):
+            lo, hi = span(10.0, 22.0)
+            if room(side, lo, hi):
+                self.park(road, side, lo, "vehicle.trailer")
+                break
+        return placed
 
     def pedestrians(self, first_id: int) -> list[Pedestrian]:
         """Walkers on the sidewalk network at the configured density."""
         edges = [e for e in self.road_map.ped_edges if e.crossing_id < 0]
         lengths = np.array([e.path.length for e in edges])
-        n = int(round(self.cfg.pedestrians_per_sidewalk_km * lengths.sum() / 1000.0))
+        n = round(self.cfg.pedestrians_per_sidewalk_km * lengths.sum() / 1000.0)
         out = []
         for k in range(n):
             e = edges[int(self.rng.choice(len(edges), p=lengths / lengths.sum()))]
@@ -249,7 +270,7 @@ def spawn_traffic(
     """Moving vehicles on road lanes at the configured density, clear of `vehicles`."""
     lanes = [ln for ln in road_map.lanes if ln.kind is LaneKind.ROAD]
     lengths = np.array([ln.length for ln in lanes])
-    n = int(round(cfg.vehicles_per_lane_km * lengths.sum() / 1000.0))
+    n = round(cfg.vehicles_per_lane_km * lengths.sum() / 1000.0)
     out: list[Vehicle] = []
     for _ in range(n * 3):
         if len(out) >= n:

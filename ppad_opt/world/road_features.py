@@ -2,6 +2,7 @@
 sidewalks and the pedestrian network, painted dividers and kerb-side parking spots."""
 
 import numpy as np
+from shapely.geometry import LineString
 
 from ppad_opt.world.polyline import Polyline
 from ppad_opt.world.road_map import (
@@ -170,13 +171,14 @@ def _pedestrian_network(road_map: RoadMap) -> None:
             add_edge(np.stack([nodes[a], nodes[b]]), a, b, c.id, road_id=road.id)
     for junction in road_map.intersections:
         arms = junction.arms
-        for k, walkway in enumerate(junction.corner_walkways):
+        for k, kerb in enumerate(junction.corner_kerbs):
             (ra, ea), (rb, eb) = arms[k], arms[(k + 1) % len(arms)]
             a = key_to_node[(ra, -1 if ea else 1, "end" if ea else "start")]
             b = key_to_node[(rb, 1 if eb else -1, "end" if eb else "start")]
-            m = len(walkway) // 2
-            mid = 0.5 * (walkway[:m] + walkway[m:][::-1])
-            add_edge(np.concatenate([[nodes[a]], mid[1:-1], [nodes[b]]]), a, b)
+            sw = road_map.roads[ra].sidewalk_width_m
+            mid = LineString(kerb).offset_curve(-sw / 2, join_style="round")
+            pts = np.asarray(mid.coords) if mid.geom_type == "LineString" else kerb
+            add_edge(np.concatenate([[nodes[a]], pts[1:-1], [nodes[b]]]), a, b)
     road_map.ped_nodes = np.asarray(nodes)
     road_map.ped_edges = edges
 

@@ -52,7 +52,7 @@ def generate_road_map(cfg: RoadMapConfig, location: str, rng: np.random.Generato
         )
 
     arms_at = _arms_per_node(roads, len(nodes))
-    for node, arms in arms_at.items():
+    for arms in arms_at.values():
         for arm, trim in zip(arms, arm_trim_distances(arms, cfg), strict=True):
             road = roads[arm.road_id]
             if arm.at_end:

@@ -96,8 +96,10 @@ class Road:
 class Intersection:
     """A junction of 2..4 roads.
 
-    polygon: (K, 2) outline (curb to curb, rounded corners); arms: (road_id, at_road_end);
-    conflicts: connector id -> ids of connectors whose paths cross or merge with it.
+    polygon: (K, 2) outline (curb to curb, rounded corners); arms: (road_id, at_road_end),
+    counter-clockwise; conflicts: connector id -> ids of connectors whose paths cross or merge
+    with it; corner_kerbs[k]: kerb line from arm k's left kerb to arm k+1's right kerb;
+    corner_walkways[k]: the sidewalk polygon behind it.
     """
 
     id: int
@@ -106,6 +108,7 @@ class Intersection:
     arms: list[tuple[int, bool]]
     connectors: list[int] = field(default_factory=list)
     conflicts: dict[int, set[int]] = field(default_factory=dict)
+    corner_kerbs: list[np.ndarray] = field(default_factory=list)
     corner_walkways: list[np.ndarray] = field(default_factory=list)
 
 

@@ -88,4 +88,4 @@ class SceneLog:
         return np.arange(0, self.num_steps, self.keyframe_every)
 
     def timestamp_us(self, step: int) -> int:
-        return self.t0_us + int(round(step * self.dt_s * 1e6))
+        return self.t0_us + round(step * self.dt_s * 1e6)

@@ -10,7 +10,7 @@ import numpy as np
 from ppad_opt.world.agent_classes import is_cycle
 from ppad_opt.world.junction_control import Approach, JunctionControl
 from ppad_opt.world.lane_geometry import LaneTables
-from ppad_opt.world.pedestrians import Pedestrian, PedestrianModel
+from ppad_opt.world.pedestrians import GapCheck, Pedestrian, PedestrianModel
 from ppad_opt.world.population import Populator, StaticAgent, spawn_ego, spawn_near, spawn_traffic
 from ppad_opt.world.road_map import LaneKind, RoadMap
 from ppad_opt.world.scene_log import ATTRIBUTE_NAMES, AgentLog, EgoLog, SceneLog
@@ -19,12 +19,12 @@ from ppad_opt.world.vehicles import (
     Vehicle,
     _path,
     advance,
+    approach,
     consider_lane_change,
     decide_accel,
     lane_change_other_lane,
     plan_movement,
     pose,
-    approach,
 )
 from ppad_opt.world.world_config import WorldConfig
 
@@ -33,6 +33,7 @@ STOPPED_SPEED_MPS = 0.3
 JAYWALK_MIN_DISTANCE_M = 40.0
 JAYWALK_MIN_TIME_S = 6.0
 COURTESY_WAIT_S = 3.0
+SHOWCASE_MOVING = ("vehicle.bus.rigid", "vehicle.truck", "vehicle.motorcycle", "vehicle.bicycle")
 YIELD_DECEL_MPS2 = 2.5  # a vehicle needing more than this to stop before a zebra is too close
 
 
@@ -55,7 +56,7 @@ class Simulator:
         self.statics: list[StaticAgent] = pop.statics
         self.vehicles: list[Vehicle] = [self.ego]
         if cfg.ego_expert.showcase:
-            for cat in ("vehicle.bus.rigid", "vehicle.motorcycle", "vehicle.bicycle"):
+            for cat in SHOWCASE_MOVING:
                 veh = spawn_near(
                     road_map, cat, self.ego, self.vehicles, traffic, rng, len(self.vehicles)
                 )
@@ -97,7 +98,14 @@ class Simulator:
                 sign = -1 if ped.forward else 1  # zebra edges run from the +d side to the -d side
                 walkers.setdefault(crossing, []).append((d, sign))
         return TrafficView(
-            self.road_map, self.tables, self.junctions, occupants, obstacles, walkers, self.t_s, self.rng
+            self.road_map,
+            self.tables,
+            self.junctions,
+            occupants,
+            obstacles,
+            walkers,
+            self.t_s,
+            self.rng,
         )
 
     def _lane_s_of(self, road_id: int, xy: np.ndarray) -> tuple[float, float]:
@@ -121,7 +129,7 @@ class Simulator:
                     )
                     out.setdefault(lid, []).append(frac * self.tables.geom[lid].length)
 
-    def _gap_check(self, paths: dict[int, list[tuple[int, float]]]):  # type: ignore[no-untyped-def]
+    def _gap_check(self, paths: dict[int, list[tuple[int, float]]]) -> GapCheck:
         """GapCheck for pedestrians: may they step onto this zebra / carriageway now?"""
         lanes, roads, geom = self.road_map.lanes, self.road_map.roads, self.tables.geom
 
@@ -209,7 +217,7 @@ class Simulator:
         """Warm up, then record `scene_duration_s` of the world."""
         while self.t_s < -1e-9:
             self.step()
-        n = int(round(self.cfg.scene_duration_s / self.dt))
+        n = round(self.cfg.scene_duration_s / self.dt)
         rec = _Recorder(n, len(self.vehicles) - 1, self.statics, self.peds)
         for k in range(n):
             rec.record(k, self)

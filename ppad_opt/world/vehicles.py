@@ -206,7 +206,8 @@ def _neighbour_gaps(
     """(gap ahead, gap behind, leader, follower) on an adjacent lane at the vehicle's position."""
     geom = view.tables.geom
     s_t = veh.s * geom[target].length / geom[veh.lane].length
-    ahead, behind = (1e9, None), (1e9, None)
+    ahead: tuple[float, Vehicle | None] = (1e9, None)
+    behind: tuple[float, Vehicle | None] = (1e9, None)
     for s_o, other in view.occupants.get(target, []):
         if other is veh:
             continue

@@ -16,7 +16,7 @@ class RoadMapConfig:
     """
 
     grid: tuple[int, int] = (4, 4)
-    spacing_m: tuple[float, float] = (90.0, 150.0)
+    spacing_m: tuple[float, float] = (75.0, 120.0)
     jitter_m: float = 8.0
     origin_m: tuple[float, float] = (150.0, 150.0)  # SW corner of the network in the canvas
     drop_edge_prob: float = 0.12  # interior grid edges removed (T junctions, corners)
@@ -61,7 +61,7 @@ class TrafficConfig:
     Densities are per kilometre of lane (vehicles) / sidewalk (pedestrians).
     """
 
-    vehicles_per_lane_km: float = 12.0
+    vehicles_per_lane_km: float = 8.0
     vehicle_mix: dict[str, float] = field(
         default_factory=lambda: {
             "vehicle.car": 0.78,
@@ -90,14 +90,14 @@ class TrafficConfig:
     jaywalk_prob: float = 0.03  # chance per sidewalk edge of crossing mid-block
     turn_probs: tuple[float, float, float] = (0.5, 0.25, 0.25)  # straight, left, right
     driver: DriverConfig = field(default_factory=DriverConfig)
-    warmup_s: float = 15.0  # simulated before the first keyframe so queues exist
+    warmup_s: float = 10.0  # simulated before the first keyframe so queues exist
 
 
 @dataclass(frozen=True)
 class EgoExpertConfig:
     """The ego expert: the same driver model, a route that turns often, interactions near it."""
 
-    turn_probs: tuple[float, float, float] = (0.3, 0.35, 0.35)  # straight, left, right
+    turn_probs: tuple[float, float, float] = (0.1, 0.45, 0.45)  # straight, left, right
     driver: DriverConfig = field(
         default_factory=lambda: DriverConfig(speed_factor=(0.9, 1.0), headway_s=(1.4, 1.6))
     )
@@ -124,7 +124,7 @@ class SensorConfig:
 
     @property
     def image_height(self) -> int:
-        return int(round(900 * self.image_width / 1600))
+        return round(900 * self.image_width / 1600)
 
 
 @dataclass(frozen=True)

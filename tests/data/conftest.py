@@ -33,3 +33,13 @@ def tiny_cache_path(tiny_root: Path, tmp_path_factory: pytest.TempPathFactory) -
 @pytest.fixture(scope="session")
 def tiny_cache(tiny_cache_path: Path) -> Cache:
     return open_cache(tiny_cache_path)
+
+
+@pytest.fixture(scope="session")
+def named_cache(tmp_path_factory: pytest.TempPathFactory) -> Cache:
+    """The exporter's named scenes (tests/fixtures/named_scenes.py), converted."""
+    from tests.fixtures import named_scenes as named
+    base = tmp_path_factory.mktemp("named")
+    root = named.export_named_scenes(base / "root")
+    convert(root, named.FIXTURE_VERSION, base / "cache", progress=False)
+    return open_cache(base / "cache")

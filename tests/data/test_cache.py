@@ -42,7 +42,11 @@ def fresh_records(root: Path) -> list[list[SampleRecord]]:
     out = []
     for scene in nusc.scene:
         loc = nusc.get("log", scene["log_token"])["location"]
-        out.append(convert_scene(nusc, scene, MapGeometry.from_map(maps[loc]), can, converter.ConvertConfig()))
+        out.append(
+            convert_scene(
+                nusc, scene, MapGeometry.from_map(maps[loc]), can, converter.ConvertConfig()
+            )
+        )
     return out
 
 
@@ -71,6 +75,14 @@ def test_manifest_contents(tiny_root: Path, tiny_cache_path: Path) -> None:
         assert scene["file"] in m["sha256"]
 
 
+def test_conversion_is_deterministic(
+    tiny_root: Path, tiny_cache_path: Path, tmp_path: Path
+) -> None:
+    convert(tiny_root, VERSION, tmp_path / "again", progress=False)
+    first = json.loads((tiny_cache_path / MANIFEST).read_text())["sha256"]
+    assert json.loads((tmp_path / "again" / MANIFEST).read_text())["sha256"] == first
+
+
 def test_data_files_need_no_pickle(tiny_cache_path: Path) -> None:
     for f in tiny_cache_path.rglob("*.npz"):
         with np.load(f, allow_pickle=False) as npz:
@@ -85,7 +97,7 @@ def cache_copy(tiny_cache_path: Path, tmp_path: Path) -> Path:
 
 def test_missing_manifest(cache_copy: Path) -> None:
     (cache_copy / MANIFEST).unlink()
-    with pytest.raises(CacheError, match="no manifest.json in .*re-run `ppad convert`"):
+    with pytest.raises(CacheError, match=r"no manifest.json in .*re-run `ppad convert`"):
         open_cache(cache_copy)
 
 
@@ -102,28 +114,30 @@ def test_checksum_mismatch_names_the_file(cache_copy: Path) -> None:
     data = bytearray(victim.read_bytes())
     data[len(data) // 2] ^= 0xFF
     victim.write_bytes(bytes(data))
-    with pytest.raises(CacheError, match=f"checksum mismatch for .*{victim.name}"):
+    with pytest.raises(CacheError, match=rf"checksum mismatch for .*{victim.name}"):
         open_cache(cache_copy)
     lazy = open_cache(cache_copy, verify=False)  # caught when the scene is first read
     lazy.record(0)
-    with pytest.raises(CacheError, match=f"checksum mismatch for .*{victim.name}"):
+    with pytest.raises(CacheError, match=rf"checksum mismatch for .*{victim.name}"):
         lazy.record(len(lazy) - 1 - 2 * 10)
 
 
 def test_missing_data_file_names_the_file(cache_copy: Path) -> None:
     victim = sorted((cache_copy / "scenes").iterdir())[0]
     victim.unlink()
-    with pytest.raises(CacheError, match=f"cache data file .*{victim.name} is missing"):
+    with pytest.raises(CacheError, match=rf"cache data file .*{victim.name} is missing"):
         open_cache(cache_copy)
 
 
 def test_not_json_manifest(cache_copy: Path) -> None:
     (cache_copy / MANIFEST).write_text("{")
-    with pytest.raises(CacheError, match="manifest.json is not valid JSON"):
+    with pytest.raises(CacheError, match=r"manifest.json is not valid JSON"):
         open_cache(cache_copy)
 
 
-def test_crash_leaves_no_cache(tiny_root: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_crash_leaves_no_cache(
+    tiny_root: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     calls = {"n": 0}
     real = converter.convert_scene
 
@@ -138,5 +152,5 @@ def test_crash_leaves_no_cache(tiny_root: Path, tmp_path: Path, monkeypatch: pyt
     with pytest.raises(KeyboardInterrupt):
         convert(tiny_root, VERSION, out, progress=False)
     assert not out.exists() and list(tmp_path.iterdir()) == []
-    with pytest.raises(CacheError, match="no manifest.json"):
+    with pytest.raises(CacheError, match=r"no manifest.json"):
         open_cache(out)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 from pathlib import Path
 
@@ -39,7 +40,7 @@ def test_counts_and_order(tiny_cache: Cache) -> None:
     records = scene(tiny_cache, "scene-0061")
     assert [r.frame_index for r in records] == list(range(KEYFRAMES))
     assert records[0].prev_token == "" and records[-1].next_token == ""
-    assert all(a.next_token == b.sample_token for a, b in zip(records, records[1:], strict=False))
+    assert all(a.next_token == b.sample_token for a, b in itertools.pairwise(records))
 
 
 def test_ego_future_is_the_lidar_origin_in_the_current_frame(tiny_cache: Cache) -> None:
@@ -87,7 +88,9 @@ def test_agents_are_in_the_planning_frame_with_devkit_velocities(tiny_cache: Cac
     w = agent(r, "walker", "scene-0553")
     np.testing.assert_allclose(r.agents.velocity_mps[w], [-1.2, 0.0], atol=1e-6)  # north = left
     assert r.agents.yaw_rad[w] == pytest.approx(np.pi)
-    np.testing.assert_allclose(r.agent_futures.xy[i, :, 1] - lead_y, 2.0 * np.arange(1, 7), atol=1e-6)
+    np.testing.assert_allclose(
+        r.agent_futures.xy[i, :, 1] - lead_y, 2.0 * np.arange(1, 7), atol=1e-6
+    )
     cone = agent(scene(tiny_cache, "scene-0553")[0], "cone", "scene-0553")
     assert np.isnan(scene(tiny_cache, "scene-0553")[0].agents.velocity_mps[cone]).all()
 
@@ -120,7 +123,9 @@ def test_cameras_use_their_own_ego_pose(tiny_cache: Cache) -> None:
     assert [c.channel for c in r.cameras][:2] == ["CAM_FRONT", "CAM_FRONT_RIGHT"]
     front = r.cameras[0]
     # CAM_FRONT fires 10 ms after the LiDAR: 5 cm further forward; mounted 1.0 m, LiDAR 0.94 m
-    np.testing.assert_allclose(front.sensor_to_lidar[:3, 3], [0.0, 0.06 + 0.05, 1.5 - 1.84], atol=1e-9)
+    np.testing.assert_allclose(
+        front.sensor_to_lidar[:3, 3], [0.0, 0.06 + 0.05, 1.5 - 1.84], atol=1e-9
+    )
     np.testing.assert_allclose(front.sensor_to_lidar[:3, 2], [0.0, 1.0, 0.0], atol=1e-9)  # z fwd
     assert front.width == 32 and front.height == 18
 
@@ -133,7 +138,9 @@ def test_map_vectors_see_the_road(tiny_cache: Cache) -> None:
     assert (np.abs(r.map_vectors.points_m[..., 0]) <= 15).all()
 
 
-def test_status_does_not_change_when_only_the_future_changes(tiny_root_copy: Path, tmp_path: Path) -> None:
+def test_status_does_not_change_when_only_the_future_changes(
+    tiny_root_copy: Path, tmp_path: Path
+) -> None:
     """Rewrite CAN messages and ego poses after keyframe 4 of two scenes: keyframes <= 4 keep
     their ego status and can_bus vector."""
     before = tmp_path / "before"

@@ -37,19 +37,19 @@ def test_wrong_version_lists_the_versions_present(tiny_root_copy: Path) -> None:
 @pytest.mark.parametrize("table", TABLE_NAMES)
 def test_missing_table(tiny_root_copy: Path, table: str) -> None:
     (tiny_root_copy / VERSION / f"{table}.json").unlink()
-    with pytest.raises(DatarootError, match=f"table .*{VERSION}/{table}.json is missing"):
+    with pytest.raises(DatarootError, match=rf"table .*{VERSION}/{table}.json is missing"):
         open_dataroot(tiny_root_copy, VERSION)
 
 
 def test_missing_map_expansion(tiny_root_copy: Path) -> None:
     (tiny_root_copy / "maps" / "expansion" / f"{LOCATION}.json").unlink()
-    with pytest.raises(DatarootError, match=f"map expansion .*expansion/{LOCATION}.json"):
+    with pytest.raises(DatarootError, match=rf"map expansion .*expansion/{LOCATION}.json"):
         open_dataroot(tiny_root_copy, VERSION)
 
 
 def test_missing_map_mask_png(tiny_root_copy: Path) -> None:
     (tiny_root_copy / "maps" / "mask.png").unlink()
-    with pytest.raises(DatarootError, match="map mask .*maps/mask.png"):
+    with pytest.raises(DatarootError, match=r"map mask .*maps/mask.png"):
         open_dataroot(tiny_root_copy, VERSION)
 
 
@@ -58,13 +58,13 @@ def test_broken_map_expansion_is_named(tiny_root_copy: Path) -> None:
     data = json.loads(path.read_text())
     del data["lane"]
     path.write_text(json.dumps(data))
-    with pytest.raises(DatarootError, match=f"cannot load map .*{LOCATION}.json: KeyError"):
+    with pytest.raises(DatarootError, match=rf"cannot load map .*{LOCATION}.json: KeyError"):
         open_dataroot(tiny_root_copy, VERSION)
 
 
 def test_missing_can_file_is_named(tiny_root_copy: Path, tmp_path: Path) -> None:
     (tiny_root_copy / "can_bus" / "scene-0553_pose.json").unlink()
-    with pytest.raises(DatarootError, match="CAN bus file .*can_bus/scene-0553_pose.json"):
+    with pytest.raises(DatarootError, match=r"CAN bus file .*can_bus/scene-0553_pose.json"):
         convert(tiny_root_copy, VERSION, tmp_path / "out", progress=False)
     assert not (tmp_path / "out").exists()
     # a split without that scene converts
@@ -75,7 +75,7 @@ def test_missing_can_directory(tiny_root_copy: Path) -> None:
     for f in (tiny_root_copy / "can_bus").iterdir():
         f.unlink()
     (tiny_root_copy / "can_bus").rmdir()
-    with pytest.raises(DatarootError, match="CAN bus directory .*can_bus is missing"):
+    with pytest.raises(DatarootError, match=r"CAN bus directory .*can_bus is missing"):
         check_dataroot(tiny_root_copy, VERSION)
     # a blacklisted scene alone needs no CAN bus directory
     assert check_dataroot(tiny_root_copy, VERSION, scenes=["scene-0161"]) is False
@@ -88,10 +88,10 @@ def test_unknown_location(tiny_root_copy: Path) -> None:
     logs = json.loads(path.read_text())
     logs[0]["location"] = "atlantis"
     path.write_text(json.dumps(logs))
-    with pytest.raises(DatarootError, match="location 'atlantis'"):
+    with pytest.raises(DatarootError, match=r"location 'atlantis'"):
         open_dataroot(tiny_root_copy, VERSION)
 
 
 def test_not_a_directory(tmp_path: Path) -> None:
-    with pytest.raises(DatarootError, match="is not a directory"):
+    with pytest.raises(DatarootError, match=r"is not a directory"):
         open_dataroot(tmp_path / "nothing", VERSION)

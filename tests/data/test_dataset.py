@@ -91,7 +91,9 @@ def test_agents_in_range_nearest_first(tiny_cache: Cache) -> None:
     b = batch_of(tiny_cache, cfg, [0])
     d = torch.linalg.norm(b.agent_center[0, :, :2], dim=-1)
     assert b.agent_valid[0].all() and d[0] <= d[1]
-    assert (b.agent_center[0, :, 0].abs() <= 15).all() and (b.agent_center[0, :, 1].abs() <= 30).all()
+    assert (b.agent_center[0, :, 0].abs() <= 15).all() and (
+        b.agent_center[0, :, 1].abs() <= 30
+    ).all()
 
 
 def test_to_moves_and_casts_floats_only(tiny_cache: Cache) -> None:
@@ -119,5 +121,5 @@ def test_subset_indices(tiny_cache: Cache) -> None:
 
 def test_batch_rejects_a_wrong_batch_size(tiny_cache: Cache) -> None:
     b = batch_of(tiny_cache, CFG, [0, 1])
-    with pytest.raises(ValueError, match="Batch.command: expected batch size 2"):
+    with pytest.raises(ValueError, match=r"Batch.command: expected batch size 2"):
         dataclasses.replace(b, command=torch.zeros(3))

@@ -19,8 +19,8 @@ from ppad_opt.geometry import rigid_transform, yaw_to_quaternion
 from ppad_opt.types import Command, Trajectory
 
 CFG = ConvertConfig()
-LIDAR_FROM_EGO = np.asarray(  # planning x = ego right, y = ego forward
-    rigid_transform(yaw_to_quaternion(np.float64(np.pi / 2)), np.zeros(3))
+LIDAR_TO_EGO = np.asarray(  # planning x = ego right, y = ego forward
+    rigid_transform(yaw_to_quaternion(np.float64(-np.pi / 2)), np.zeros(3))
 )
 
 
@@ -93,14 +93,14 @@ def test_can_status_uses_the_latest_message_at_or_before_the_keyframe() -> None:
     speed = 3.0 + t * 1e-6
     track = can_track(t, speed, np.full(t.shape, 1.5))
     key = 1_000_000
-    state = ego_state_from_can(track, key + 10_000, LIDAR_FROM_EGO, CFG)  # between messages
+    state = ego_state_from_can(track, key + 10_000, LIDAR_TO_EGO, CFG)  # between messages
     assert state is not None and state.source == "can_bus"
     assert state.can_speed_mps == pytest.approx(4.0)  # the message at exactly t = 1 s
     np.testing.assert_allclose(state.velocity_mps, [0.0, 4.0], atol=1e-12)  # ego x -> planning y
     np.testing.assert_allclose(state.accel_mps2, [-0.1, 0.5], atol=1e-12)  # ego y (left) -> -x
     assert state.yaw_rate_rps == pytest.approx(0.2)
     assert state.curvature_per_m == pytest.approx(np.tan(1.5 / 15.0) / 2.588)
-    assert ego_state_from_can(track, -1, LIDAR_FROM_EGO, CFG) is None
+    assert ego_state_from_can(track, -1, LIDAR_TO_EGO, CFG) is None
 
 
 def test_can_status_ignores_future_messages() -> None:
@@ -109,14 +109,33 @@ def test_can_status_ignores_future_messages() -> None:
     base = can_track(t, 3.0 + t * 1e-6, np.zeros(t.shape))
     changed_speed = np.where(t > key, 99.0, 3.0 + t * 1e-6)
     changed = can_track(t, changed_speed, np.where(t > key, 5.0, 0.0))
-    a = ego_state_from_can(base, key, LIDAR_FROM_EGO, CFG)
-    b = ego_state_from_can(changed, key, LIDAR_FROM_EGO, CFG)
+    a = ego_state_from_can(base, key, LIDAR_TO_EGO, CFG)
+    b = ego_state_from_can(changed, key, LIDAR_TO_EGO, CFG)
     assert a is not None and b is not None
     np.testing.assert_array_equal(a.as_vector(), b.as_vector())
     np.testing.assert_array_equal(
         can_bus_vector([1, 2, 3], [1, 0, 0, 0], base, base.pose_index(key)),
         can_bus_vector([1, 2, 3], [1, 0, 0, 0], changed, changed.pose_index(key)),
     )
+
+
+def test_can_status_keeps_gravity_out_of_a_tilted_lidar_frame() -> None:
+    """n015's LIDAR_TOP is pitched ~1.4 deg: accel (0, 0, 9.81) must stay planar-zero."""
+    q = (0.7077955119163518, -0.006492242056004365, 0.010646214713995808, -0.7063073142877817)
+    lidar_to_ego = np.asarray(rigid_transform(np.array(q), np.array([0.94, 0.0, 1.84])))
+    t = np.array([0, 20_000])
+    pose = [
+        {"utime": int(u), "vel": [5.0, 0.0, 0.0], "accel": [0.0, 0.0, 9.81],
+         "rotation_rate": [0.0, 0.0, 0.1]}
+        for u in t
+    ]  # fmt: skip
+    track = CanTrack.from_messages(pose, [{"utime": 0, "value": 0.0}])
+    state = ego_state_from_can(track, 20_000, lidar_to_ego, CFG)
+    assert state is not None
+    np.testing.assert_allclose(state.accel_mps2, [0.0, 0.0], atol=1e-12)
+    yaw = np.arctan2(lidar_to_ego[1, 0], lidar_to_ego[0, 0])  # ~ -89.9 deg
+    np.testing.assert_allclose(state.velocity_mps, 5.0 * np.array([np.cos(yaw), -np.sin(yaw)]))
+    assert state.yaw_rate_rps == pytest.approx(0.1)
 
 
 def test_pose_status_on_a_scene_first_frame_is_zero() -> None:

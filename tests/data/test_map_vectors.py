@@ -119,17 +119,18 @@ def test_strtree_vectors_match_get_map_geom_on_the_tiny_map(tiny_root: Path) -> 
 
 
 def test_strtree_vectors_match_get_map_geom_on_a_world_map(tmp_path: Path) -> None:
-    named = pytest.importorskip("tests.fixtures.named_scenes")
-    exporter = pytest.importorskip("ppad_opt.world.exporter")
-    del named, exporter
+    pytest.importorskip("ppad_opt.world.export_map")
     from tests.data.named_dataroots import world_dataroot
 
     root, location = world_dataroot(tmp_path)
     nmap = NuScenesMap(dataroot=str(root), map_name=location)
     geometry = MapGeometry.from_map(nmap)
-    xs = [n["x"] for n in nmap.node]
-    ys = [n["y"] for n in nmap.node]
     rng = np.random.default_rng(1)
-    lo, hi = np.array([min(xs), min(ys)]), np.array([max(xs), max(ys)])
-    for pose in random_poses(rng, 15, lo, hi):
-        assert_same_vectors(geometry.vectors(pose, CFG), devkit_vectors(nmap, pose))
+    total = 0
+    for node in rng.choice(np.array(nmap.node, dtype=object), 12):  # poses on the map's nodes
+        xy = np.array([node["x"], node["y"]])
+        (pose,) = random_poses(rng, 1, xy, xy)
+        ref = devkit_vectors(nmap, pose)
+        assert_same_vectors(geometry.vectors(pose, CFG), ref)
+        total += len(ref)
+    assert total > 50

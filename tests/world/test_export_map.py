@@ -132,7 +132,7 @@ def test_polygons_are_valid_and_stop_lines_typed(nmap: NuScenesMap) -> None:
     road_map = straight_road_map()
     assert len(nmap.road_segment) == len(road_map.roads) + len(road_map.intersections)
     assert sum(r["is_intersection"] for r in nmap.road_segment) == len(road_map.intersections)
-    for sl, rec in zip(road_map.stop_lines, nmap.stop_line, strict=False):
+    for sl, rec in zip(road_map.stop_lines, nmap.stop_line, strict=True):
         assert rec["stop_line_type"] == ("PED_CROSSING" if sl.crossing_id >= 0 else "YIELD")
         assert len(rec["ped_crossing_tokens"]) == (sl.crossing_id >= 0)
         assert rec["road_block_token"] in {b["token"] for b in nmap.road_block}

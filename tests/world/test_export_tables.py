@@ -14,6 +14,7 @@ from ppad_opt.world.export_tables import (
     scene_tables,
     static_tables,
     sweep_steps,
+    validate_scene,
     visibility_token,
 )
 from ppad_opt.world.scene_log import AgentLog, EgoLog, SceneLog
@@ -88,9 +89,8 @@ def test_radius_gap_filling_and_presence_runs() -> None:
         assert inst["nbr_annotations"] == len(chain)
         assert inst["first_annotation_token"] == chain[0]["token"] and chain[0]["prev"] == ""
         assert inst["last_annotation_token"] == chain[-1]["token"] and chain[-1]["next"] == ""
-        assert all(
-            a["next"] == b["token"] and b["prev"] == a["token"] for a, b in itertools.pairwise(chain)
-        )
+        for a, b in itertools.pairwise(chain):
+            assert a["next"] == b["token"] and b["prev"] == a["token"]
 
 
 def test_annotation_fields() -> None:
@@ -154,3 +154,33 @@ def test_static_tables_have_full_fields() -> None:
     assert set(tables["category"][0]) == {"token", "name", "description"}
     assert set(tables["visibility"][0]) == {"token", "level", "description"}
     assert set(tables["sensor"][0]) == {"token", "channel", "modality"}
+
+
+@pytest.mark.parametrize(
+    ("category", "attribute", "match"),
+    [
+        ("vehicle.bicycle", 0, "expected cycle"),  # vehicle.moving on a bicycle
+        ("vehicle.car", -1, "expected vehicle"),  # a car without an attribute
+        ("movable_object.trafficcone", 7, "expected none"),  # a moving cone
+        ("vehicle.spaceship", 0, "unknown category"),
+    ],
+)
+def test_attributes_must_fit_their_category(category: str, attribute: int, match: str) -> None:
+    scene = _scene_with_distances(np.full((2, T), 12.0), np.ones((2, T), dtype=bool))
+    agents = AgentLog(
+        **{
+            **scene.agents.__dict__,
+            "category": (category, "movable_object.barrier"),
+            "attribute": np.array([[attribute] * T, [-1] * T], dtype=np.int8),
+        }
+    )
+    bad = SceneLog(**{**scene.__dict__, "agents": agents})
+    with pytest.raises(ValueError, match=match):
+        validate_scene(bad)
+
+
+def test_shape_mismatch_is_reported() -> None:
+    scene = _scene_with_distances(np.full((2, T), 12.0), np.ones((2, T), dtype=bool))
+    agents = AgentLog(**{**scene.agents.__dict__, "yaw": np.zeros((2, T - 1))})
+    with pytest.raises(ValueError, match=r"agents\.yaw"):
+        validate_scene(SceneLog(**{**scene.__dict__, "agents": agents}))

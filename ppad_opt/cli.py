@@ -1,0 +1,132 @@
+"""The `ppad` command: one entry point, one subcommand per job (see README.md)."""
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from ppad_opt.config import ConfigError, apply_overrides, load_config
+from ppad_opt.world.world_config import WorldConfig
+
+
+def _world_config(args: argparse.Namespace) -> WorldConfig:
+    from ppad_opt.world.presets import preset
+
+    cfg = load_config(args.config, WorldConfig) if args.config else preset(args.preset)
+    return apply_overrides(cfg, args.overrides)
+
+
+def cmd_world(args: argparse.Namespace) -> int:
+    from ppad_opt.world.generate import generate_world
+
+    cfg = _world_config(args)
+    stats = generate_world(cfg, args.seed, Path(args.out), overwrite=args.overwrite)
+    print(
+        f"wrote {stats.dataroot} ({cfg.version}, {cfg.location}): {stats.scenes} scenes, "
+        f"{stats.samples} samples in {stats.simulate_s + stats.export_s:.1f} s "
+        f"({stats.samples_per_s:.1f} samples/s)"
+    )
+    return 0
+
+
+def devkit_split(version: str, split: str | None) -> str | None:
+    """`train`/`val` -> the devkit split of that version (`mini_train` for v1.0-mini)."""
+    if split is None:
+        return None
+    return f"mini_{split}" if version.endswith("mini") and split in ("train", "val") else split
+
+
+def cmd_convert(args: argparse.Namespace) -> int:
+    from ppad_opt.data.convert_config import ConvertConfig
+    from ppad_opt.data.converter import convert
+
+    cfg = load_config(args.config, ConvertConfig) if args.config else ConvertConfig()
+    cfg = apply_overrides(cfg, args.overrides)
+    stats = convert(
+        args.dataroot, args.version, args.out, split=devkit_split(args.version, args.split),
+        cfg=cfg, overwrite=args.overwrite,
+    )  # fmt: skip
+    print(
+        f"wrote {args.out}: {stats.samples} samples from {stats.scenes} scenes, "
+        f"{stats.agents} agents, {stats.map_vectors} map vectors in {stats.seconds:.1f} s "
+        f"({stats.convert_samples_per_s:.0f} samples/s after {stats.load_seconds:.1f} s loading)"
+    )
+    return 0
+
+
+def cmd_summary(args: argparse.Namespace) -> int:
+    from ppad_opt.data.cache import open_cache
+    from ppad_opt.data.summary import dataset_summary, format_summary
+
+    for path in args.caches:
+        summary = dataset_summary(open_cache(path))
+        print(format_summary(summary, title=str(path)))
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from ppad_opt.demo import run_demo
+
+    return run_demo(Path(args.out), seed=args.seed, overwrite=args.overwrite)
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from ppad_opt.bench import run_bench
+
+    return run_bench(args.what, Path(args.out), args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="ppad", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("world", help="write a procedural nuScenes-format dataroot")
+    p.add_argument("--out", required=True, help="dataroot directory to create")
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--preset", default="demo", help="tiny | demo | bench (default: demo)")
+    src.add_argument("--config", help="a WorldConfig YAML file instead of a preset")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--overwrite", action="store_true", help="replace an existing dataroot")
+    p.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides")
+    p.set_defaults(func=cmd_world)
+
+    p = sub.add_parser("convert", help="nuScenes dataroot -> cached SampleRecords")
+    p.add_argument("--dataroot", required=True)
+    p.add_argument("--version", required=True, help="v1.0-mini | v1.0-trainval")
+    p.add_argument("--out", required=True, help="cache directory to create")
+    p.add_argument("--split", choices=["train", "val"], help="default: every scene")
+    p.add_argument("--config", help="a ConvertConfig YAML (default: configs/data/convert.yaml)")
+    p.add_argument("--overwrite", action="store_true")
+    p.add_argument("overrides", nargs="*", metavar="key=value")
+    p.set_defaults(func=cmd_convert)
+
+    p = sub.add_parser("summary", help="print what a converted cache contains")
+    p.add_argument("caches", nargs="+")
+    p.set_defaults(func=cmd_summary)
+
+    p = sub.add_parser("demo", help="the end-to-end demo on the embedded demo world")
+    p.add_argument("--out", default="out/demo")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--overwrite", action="store_true", help="regenerate everything")
+    p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("bench", help="benchmarks, printed as ratios against named baselines")
+    p.add_argument("what", choices=["data"])
+    p.add_argument("--out", default="out/bench")
+    p.add_argument("--scenes", type=int, default=2, help="demo-size scenes to generate")
+    p.set_defaults(func=cmd_bench)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the `ppad` console script."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except (ConfigError, FileExistsError, FileNotFoundError, ValueError) as exc:
+        print(f"ppad {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
