@@ -39,6 +39,7 @@ def tiny_cache(tiny_cache_path: Path) -> Cache:
 def named_cache(tmp_path_factory: pytest.TempPathFactory) -> Cache:
     """The exporter's named scenes (tests/fixtures/named_scenes.py), converted."""
     from tests.fixtures import named_scenes as named
+
     base = tmp_path_factory.mktemp("named")
     root = named.export_named_scenes(base / "root")
     convert(root, named.FIXTURE_VERSION, base / "cache", progress=False)
