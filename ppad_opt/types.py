@@ -73,6 +73,16 @@ class PoseIndex(IntEnum):
     YAW = 2
 
 
+# The six nuScenes cameras in VAD's / BEVFormer's order (`camera_types` in the VAD converter).
+CAMERA_CHANNELS: tuple[str, ...] = (
+    "CAM_FRONT",
+    "CAM_FRONT_RIGHT",
+    "CAM_FRONT_LEFT",
+    "CAM_BACK",
+    "CAM_BACK_LEFT",
+    "CAM_BACK_RIGHT",
+)
+
 VEHICLE_CLASSES: tuple[DetectionClass, ...] = (
     DetectionClass.CAR,
     DetectionClass.TRUCK,

@@ -7,15 +7,7 @@ VAD converter is `tools/data_converter/vad_nuscenes_converter.py` and its map co
 
 from dataclasses import dataclass
 
-# The six cameras in VAD's / BEVFormer's order (`camera_types` in the VAD converter).
-CAMERA_CHANNELS: tuple[str, ...] = (
-    "CAM_FRONT",
-    "CAM_FRONT_RIGHT",
-    "CAM_FRONT_LEFT",
-    "CAM_BACK",
-    "CAM_BACK_LEFT",
-    "CAM_BACK_RIGHT",
-)
+from ppad_opt.types import CAMERA_CHANNELS
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,6 @@ from ppad_opt.data.cache import Cache
 from ppad_opt.geometry import box_corners_2d, heading_from_xy
 from ppad_opt.types import Command, DetectionClass, MapClass, SampleRecord
 
-EGO_LENGTH_M, EGO_WIDTH_M = 4.084, 1.85  # VAD's planning box (metrics_and_data.md §1)
 EGO_CENTER_AHEAD_M = 0.5  # box centre ahead of the LiDAR origin (VAD)
 STATIONARY_MPS = 0.5
 
@@ -44,36 +43,38 @@ class DatasetSummary:
         return turns / max(self.samples, 1)
 
 
-def _ego_boxes(xy: np.ndarray) -> np.ndarray:
+def _ego_boxes(xy: np.ndarray, length_m: float, width_m: float) -> np.ndarray:
     """(T, 4, 2) ego footprints at planned LiDAR positions xy (T, 2), heading along the path."""
     yaw = heading_from_xy(xy[None], np.zeros((1, 2)))[0]
     yaw = np.where(
         np.linalg.norm(np.diff(np.vstack([[0, 0], xy]), axis=0), axis=1) > 1e-3, yaw, np.pi / 2
     )
     center = xy + EGO_CENTER_AHEAD_M * np.stack([np.cos(yaw), np.sin(yaw)], axis=-1)
-    return box_corners_2d(center, EGO_LENGTH_M, EGO_WIDTH_M, yaw)
+    return box_corners_2d(center, length_m, width_m, yaw)
+
+
+def first_collision_step(record: SampleRecord, plan_xy: np.ndarray) -> int | None:
+    """First step k (1-based) at which the ego footprint at plan_xy[k - 1] overlaps an agent's
+    ground-truth future box, or None. plan_xy: (T, 2) planning frame [m]."""
+    futures, agents = record.agent_futures, record.agents
+    if len(agents) == 0:
+        return None
+    size = record.ego_state
+    ego = shapely.polygons(_ego_boxes(plan_xy, size.length_m, size.width_m))
+    for k in range(min(plan_xy.shape[0], futures.xy.shape[1])):
+        ok = futures.valid[:, k]
+        if not ok.any():
+            continue
+        wlh, yaw = agents.size_wlh_m[ok], futures.yaw_rad[ok, k]
+        boxes = box_corners_2d(futures.xy[ok, k], wlh[:, 1], wlh[:, 0], yaw)
+        if shapely.intersects(ego[k], shapely.polygons(boxes)).any():
+            return k + 1
+    return None
 
 
 def plan_collides(record: SampleRecord, plan_xy: np.ndarray) -> bool:
     """Whether the ego footprint along plan_xy (T, 2) overlaps any agent's future box."""
-    futures, agents = record.agent_futures, record.agents
-    if len(agents) == 0:
-        return False
-    ego = shapely.polygons(_ego_boxes(plan_xy))
-    t = min(plan_xy.shape[0], futures.xy.shape[1])
-    for k in range(t):
-        ok = futures.valid[:, k]
-        if not ok.any():
-            continue
-        boxes = box_corners_2d(
-            futures.xy[ok, k],
-            agents.size_wlh_m[ok, 1],
-            agents.size_wlh_m[ok, 0],
-            futures.yaw_rad[ok, k],
-        )
-        if shapely.intersects(ego[k], shapely.polygons(boxes)).any():
-            return True
-    return False
+    return first_collision_step(record, plan_xy) is not None
 
 
 def straight_ahead_plan(record: SampleRecord) -> np.ndarray:

@@ -170,12 +170,18 @@ def _conflicts(connectors: list[int], lanes: list[Lane]) -> dict[int, set[int]]:
     return out
 
 
-def _arm_frame(arm: Arm, road: Road) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(cross-section centre, outward unit u, left normal n) where the road segment begins."""
-    s = road.s_end if arm.at_end else road.s_start
-    c = road.reference.interpolate(s)
-    u = unit(arm.outward_yaw)
-    return c, u, np.array([-u[1], u[0]])
+def _mouth(arm: Arm, road: Road) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(left kerb point, right kerb point, outward unit tangent), each (2,), of the road
+    segment's end at this junction, looking out of it: the end edge of `RoadMap.road_polygon`
+    and the road's own direction there (on a curved road not the arm's direction at the
+    junction centre)."""
+    ref = road.reference.slice(road.s_start, road.s_end)
+    left, right = ref.offset(road.half_width_m).xy, ref.offset(-road.half_width_m).xy
+    if arm.at_end:
+        t = ref.xy[-2] - ref.xy[-1]
+        return right[-1], left[-1], t / np.linalg.norm(t)
+    t = ref.xy[1] - ref.xy[0]
+    return left[0], right[0], t / np.linalg.norm(t)
 
 
 def _corner_curve(p: np.ndarray, x: np.ndarray, q: np.ndarray, n: int = 12) -> np.ndarray:
@@ -194,21 +200,17 @@ def _outline(
     n = len(arms)
     for k in range(n):
         a, b = arms[k], arms[(k + 1) % n]
-        ca, ua, na = _arm_frame(a, roads[a.road_id])
-        cb, ub, nb = _arm_frame(b, roads[b.road_id])
-        ha, hb = a.half_width_m, b.half_width_m
-        pa_l, pb_r = ca + ha * na, cb - hb * nb
-        outline += [ca - ha * na, pa_l]
-        meet = _curb_meeting(ha, hb, _corner_angle(arms, k))
-        if meet is None:
+        pa_l, pa_r, ua = _mouth(a, roads[a.road_id])
+        _, pb_r, ub = _mouth(b, roads[b.road_id])
+        outline += [pa_r, pa_l]
+        if abs(ua[0] * ub[1] - ua[1] * ub[0]) < 0.5:  # (nearly) parallel kerbs, see _curb_meeting
             kerb = np.stack([pa_l, pb_r])
         else:
-            center = _junction_center(a, roads[a.road_id])
-            x = center + meet[0] * ua + ha * na
-            ta = np.linalg.norm(pa_l - center - ha * na)
-            tb = np.linalg.norm(pb_r - center + hb * nb)
-            qa = center + min(meet[0] + cfg.corner_radius_m, ta) * ua + ha * na
-            qb = center + min(meet[1] + cfg.corner_radius_m, tb) * ub - hb * nb
+            # the kerb lines pa_l + t_a ua and pb_r + t_b ub meet at x (t < 0: junction side)
+            t_a, t_b = np.linalg.solve(np.stack([ua, -ub], axis=1), pb_r - pa_l)
+            x = pa_l + t_a * ua
+            qa = pa_l + min(t_a + cfg.corner_radius_m, 0.0) * ua
+            qb = pb_r + min(t_b + cfg.corner_radius_m, 0.0) * ub
             kerb = np.concatenate([[pa_l], _corner_curve(qa, x, qb), [pb_r]])
         outline += list(kerb[1:-1])
         kerbs.append(kerb)
@@ -223,8 +225,3 @@ def _walkway_behind(kerb: np.ndarray, width_m: float) -> np.ndarray:
     if strip.geom_type != "Polygon":
         strip = max(strip.geoms, key=lambda g: g.area)
     return np.asarray(strip.exterior.coords)[:-1]
-
-
-def _junction_center(arm: Arm, road: Road) -> np.ndarray:
-    """The junction centre = the reference end the arm belongs to."""
-    return road.reference.xy[-1] if arm.at_end else road.reference.xy[0]

@@ -255,7 +255,9 @@ class Populator:
                     e.id,
                     float(self.rng.uniform(2, 10)),
                 )
-                ped.s, ped.forward = 0.0, False
+                # standing at node_b as if it had just walked e forward: it then walks e
+                # back from there (s = 0 backwards would "reach" node_a and teleport there)
+                ped.s, ped.forward = e.path.length, True
             out.append(ped)
         return out
 

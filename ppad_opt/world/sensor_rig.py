@@ -10,18 +10,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from ppad_opt.geometry import rigid_transform
+from ppad_opt.types import CAMERA_CHANNELS
 from ppad_opt.world.world_config import SensorConfig
 
 FULL_WIDTH, FULL_HEIGHT = 1600, 900
 
-CAMERA_CHANNELS: tuple[str, ...] = (
-    "CAM_FRONT",
-    "CAM_FRONT_RIGHT",
-    "CAM_FRONT_LEFT",
-    "CAM_BACK",
-    "CAM_BACK_LEFT",
-    "CAM_BACK_RIGHT",
-)
 
 # channel: (translation [m], rotation wxyz, (fx, cx, cy) at 1600 x 900)
 _N015 = {

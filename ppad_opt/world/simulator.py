@@ -17,12 +17,12 @@ from ppad_opt.world.scene_log import ATTRIBUTE_NAMES, AgentLog, EgoLog, SceneLog
 from ppad_opt.world.vehicles import (
     TrafficView,
     Vehicle,
-    _path,
     advance,
     approach,
     consider_lane_change,
     decide_accel,
     lane_change_other_lane,
+    path_ahead,
     plan_movement,
     pose,
 )
@@ -207,7 +207,7 @@ class Simulator:
             consider_lane_change(veh, view, self.dt)
         for veh in self.vehicles:
             veh.a = decide_accel(veh, view)
-        paths = {id(v): _path(v, view) for v in self.vehicles}
+        paths = {id(v): path_ahead(v, view) for v in self.vehicles}
         for veh in self.vehicles:
             advance(veh, view, self.dt)
         self.ped_model.step(self.peds, self.dt, self._gap_check(paths))

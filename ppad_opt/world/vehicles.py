@@ -123,7 +123,7 @@ def plan_movement(veh: Vehicle, view: TrafficView, from_current_only: bool = Fal
     veh.wait_s = 0.0
 
 
-def _path(veh: Vehicle, view: TrafficView) -> list[tuple[int, float]]:
+def path_ahead(veh: Vehicle, view: TrafficView) -> list[tuple[int, float]]:
     """[(lane, path distance from the vehicle to that lane's s = 0)] up to the lookahead."""
     geom = view.tables.geom
     out = [(veh.lane, -veh.s)]
@@ -171,7 +171,7 @@ def _desired_speed(veh: Vehicle, view: TrafficView, path: list[tuple[int, float]
 
 def decide_accel(veh: Vehicle, view: TrafficView) -> float:
     """IDM acceleration [m/s^2] against the leader, stop lines, busy zebras and pedestrians."""
-    path = _path(veh, view)
+    path = path_ahead(veh, view)
     v0 = _desired_speed(veh, view, path)
     acc = idm_free(veh.v, v0, veh.idm)
     leader = _leader(veh, view, path)
@@ -254,7 +254,7 @@ def consider_lane_change(veh: Vehicle, view: TrafficView, dt: float) -> None:
     if veh.lc_timer < LC_CHECK_PERIOD_S or remaining < need + 40.0:
         return
     veh.lc_timer = 0.0
-    leader = _leader(veh, view, _path(veh, view)[:1])
+    leader = _leader(veh, view, path_ahead(veh, view)[:1])
     desired = veh.speed_factor * lane.speed_limit_mps
     if (
         leader is None
@@ -308,12 +308,7 @@ def advance(veh: Vehicle, view: TrafficView, dt: float) -> None:
             veh.lane, veh.lc_switched = veh.lc_target, True
         shift = lane_change_offset(veh.lc_progress) - (1.0 if veh.lc_switched else 0.0)
         veh.d = veh.lc_sign * width * shift
-        veh.d_rate = (
-            veh.lc_sign
-            * width
-            * lane_change_rate(veh.lc_progress)
-            / veh.driver.lane_change_duration_s
-        )
+        veh.d_rate = veh.lc_sign * width * lane_change_rate(veh.lc_progress) * rate  # d(d)/dt
         if veh.lc_progress >= 1.0:
             veh.lc_target, veh.d, veh.d_rate = -1, 0.0, 0.0
     veh.s += ds

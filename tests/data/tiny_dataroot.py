@@ -24,6 +24,7 @@ import cv2
 import numpy as np
 
 from ppad_opt.geometry import yaw_to_quaternion
+from ppad_opt.types import CAMERA_CHANNELS
 
 VERSION = "v1.0-mini"
 LOCATION = "boston-seaport"
@@ -34,14 +35,7 @@ EGO_X0 = 150.0
 KEYFRAMES = 10
 GAP_KEYFRAME = 3
 T0_US = 1_533_151_603_547_590
-CAMERAS = (
-    "CAM_FRONT",
-    "CAM_FRONT_RIGHT",
-    "CAM_FRONT_LEFT",
-    "CAM_BACK",
-    "CAM_BACK_LEFT",
-    "CAM_BACK_RIGHT",
-)
+CAMERAS = CAMERA_CHANNELS
 IMAGE_W, IMAGE_H = 32, 18
 IMAGE_FILE, LIDAR_FILE, MASK_FILE = "samples/image.jpg", "samples/lidar.pcd.bin", "maps/mask.png"
 LIDAR_T = (0.94, 0.0, 1.84)
