@@ -1,4 +1,4 @@
-# WorldConfig, config_hash c1d9ee611b26
+# WorldConfig, config_hash 164ba5a126c8
 name: demo
 version: v1.0-trainval
 location: boston-seaport
@@ -9,7 +9,7 @@ sim_dt_s: 0.1
 keyframe_every: 5
 road_map:
   grid: [4, 4]
-  spacing_m: [75.0, 120.0]
+  spacing_m: [65.0, 105.0]
   jitter_m: 8.0
   origin_m: [150.0, 150.0]
   drop_edge_prob: 0.12
@@ -24,7 +24,7 @@ road_map:
   crossing_prob: 0.85
   midblock_crossing_prob: 0.3
   speed_limit_mps: [11.2, 13.9]
-  corner_radius_m: 6.0
+  corner_radius_m: 5.0
 traffic:
   vehicles_per_lane_km: 8.0
   vehicle_mix: {vehicle.car: 0.78, vehicle.truck: 0.07, vehicle.bus.rigid: 0.04, vehicle.motorcycle: 0.05,
@@ -49,6 +49,7 @@ traffic:
     lane_change_duration_s: 3.5
     lane_change_safe_decel_mps2: 2.5
     discretionary_gain_mps: 1.5
+    keep_lane_prob: 0.8
   warmup_s: 10.0
 ego_expert:
   turn_probs: [0.1, 0.45, 0.45]
@@ -63,6 +64,7 @@ ego_expert:
     lane_change_duration_s: 3.5
     lane_change_safe_decel_mps2: 2.5
     discretionary_gain_mps: 1.5
+    keep_lane_prob: 0.4
   parking_road_prob: 0.7
   showcase: true
 sensors:

@@ -85,6 +85,7 @@ class LaneTables:
             if line.intersection_id >= 0:
                 for lid, s in line.s_m.items():
                     self.junction_stop_s[lid] = s
+        self.siblings = _sibling_connectors(road_map)
         self.crossings: dict[int, list[LaneCrossing]] = {}
         polys = {c.id: Polygon(c.polygon) for c in road_map.crossings}
         by_road: dict[int, list[int]] = {}
@@ -130,3 +131,25 @@ def _lane_geom(xy: np.ndarray, max_lat_accel: float, decel: float) -> LaneGeom:
     g = vc**2 + 2.0 * decel * grid
     reach = np.minimum.accumulate(g[::-1])[::-1]
     return LaneGeom(s, xy[:, 0].copy(), xy[:, 1].copy(), yaw, kappa, float(s[-1]), grid, reach)
+
+
+SIBLING_CLEAR_M = 2.6  # connectors leaving one lane overlap until their centres are this apart
+
+
+def _sibling_connectors(road_map: RoadMap) -> dict[int, list[tuple[int, float]]]:
+    """connector -> [(sibling, s_sep)]: connectors leaving the same lane, and the arc length
+    [m] up to which a vehicle on the sibling still overlaps this one's path."""
+    out: dict[int, list[tuple[int, float]]] = {}
+    for lane in road_map.lanes:
+        conns = [c for c in lane.successors if road_map.lanes[c].kind is LaneKind.CONNECTOR]
+        for a in conns:
+            line_a = road_map.lanes[a].centerline
+            for b in conns:
+                if a == b:
+                    continue
+                line_b = road_map.lanes[b].centerline
+                _, d = line_b.project(line_a.xy)
+                apart = np.nonzero(np.abs(d) > SIBLING_CLEAR_M)[0]
+                s_sep = float(line_a.s[apart[0]]) if len(apart) else line_a.length
+                out.setdefault(a, []).append((b, s_sep))
+    return out

@@ -8,6 +8,7 @@ sidewalks, pedestrian network, markings and parking spots.
 from collections import deque
 
 import numpy as np
+from shapely.geometry import Polygon
 
 from ppad_opt.world.junction_gen import Arm, arm_trim_distances, build_junction
 from ppad_opt.world.polyline import Polyline, bezier, unit
@@ -24,10 +25,39 @@ CANVAS_EDGE: dict[str, tuple[float, float]] = {
 }
 
 
+MIN_ROAD_LENGTH_M = 25.0  # road segment between junction mouths, room for zebras and stops
+MAX_ATTEMPTS = 50
+
+
+MIN_ARM_ANGLE_DEG = 50.0  # roads meeting at a sharper angle overlap before the junction
+
+
+class _BadLayout(Exception):
+    """A drawn layout that cannot be built into clean junctions; draw again."""
+
+
 def generate_road_map(cfg: RoadMapConfig, location: str, rng: np.random.Generator) -> RoadMap:
-    """Generate a complete road map for `location` (a nuScenes map name)."""
+    """Generate a complete road map for `location` (a nuScenes map name).
+
+    A layout whose junctions leave a road shorter than MIN_ROAD_LENGTH_M, meet at less than
+    MIN_ARM_ANGLE_DEG or give an invalid junction outline is drawn again from the same
+    generator (so the result stays a pure function of the rng state).
+    """
     if location not in CANVAS_EDGE:
         raise ValueError(f"location: expected one of {sorted(CANVAS_EDGE)}, got {location!r}")
+    for _ in range(MAX_ATTEMPTS):
+        try:
+            return _generate(cfg, location, rng)
+        except _BadLayout:
+            continue
+    raise ValueError(
+        f"road_map: no clean layout (roads >= {MIN_ROAD_LENGTH_M} m, arms >= "
+        f"{MIN_ARM_ANGLE_DEG} deg apart) in {MAX_ATTEMPTS} attempts; "
+        f"increase spacing_m (now {cfg.spacing_m}) or reduce jitter_m/curve_angle_deg"
+    )
+
+
+def _generate(cfg: RoadMapConfig, location: str, rng: np.random.Generator) -> RoadMap:
     nodes = _grid_nodes(cfg, rng)
     edges, lanes_per_edge = _grid_edges(cfg, rng)
     references = [_reference(nodes[a], nodes[b], cfg, rng) for a, b in edges]
@@ -53,15 +83,19 @@ def generate_road_map(cfg: RoadMapConfig, location: str, rng: np.random.Generato
 
     arms_at = _arms_per_node(roads, len(nodes))
     for arms in arms_at.values():
+        yaws = np.array([a.outward_yaw for a in arms])
+        gaps = np.diff(np.concatenate([yaws, yaws[:1] + 2 * np.pi]))
+        if np.rad2deg(gaps.min()) < MIN_ARM_ANGLE_DEG:
+            raise _BadLayout
+    for arms in arms_at.values():
         for arm, trim in zip(arms, arm_trim_distances(arms, cfg), strict=True):
             road = roads[arm.road_id]
             if arm.at_end:
                 road.s_end = road.reference.length - trim
             else:
                 road.s_start = trim
-    for road in roads:
-        if road.s_end - road.s_start < 25.0:
-            raise RuntimeError(f"road {road.id}: only {road.s_end - road.s_start:.1f} m after trim")
+    if any(road.s_end - road.s_start < MIN_ROAD_LENGTH_M for road in roads):
+        raise _BadLayout
 
     lanes: list[Lane] = []
     for road in roads:
@@ -72,6 +106,8 @@ def generate_road_map(cfg: RoadMapConfig, location: str, rng: np.random.Generato
         build_junction(node, nodes[node], arms_at[node], roads, lanes, cfg)
         for node in range(len(nodes))
     ]
+    if not all(Polygon(j.polygon).is_valid for j in intersections):
+        raise _BadLayout
     road_map = RoadMap(
         location=location,
         canvas_edge=CANVAS_EDGE[location],

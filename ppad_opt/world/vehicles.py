@@ -27,6 +27,7 @@ CROSSING_STOP_GAP_M = 1.5
 COMMIT_DECEL_MPS2 = 4.0  # closer to the stop line than its braking distance at this: go
 LC_MIN_SPEED_MPS = 2.0
 LC_FULL_RATE_SPEED_MPS = 5.0  # slower vehicles change lanes proportionally more slowly
+LC_CLEAR_M = 25.0  # no lane change while another vehicle this close merges into that gap
 LC_CHECK_PERIOD_S = 1.0
 REPLAN_AFTER_S = 6.0  # give up a mandatory lane change after waiting this long
 
@@ -114,9 +115,9 @@ def plan_movement(veh: Vehicle, view: TrafficView, from_current_only: bool = Fal
     turn = turns[int(view.rng.choice(len(turns), p=p))]
     cands = by_turn[turn]
     own = [c for c in cands if lanes[c].predecessors[0] == veh.lane]
-    conn = (
-        own[int(view.rng.integers(len(own)))] if own else cands[int(view.rng.integers(len(cands)))]
-    )
+    if own and view.rng.random() < veh.driver.keep_lane_prob:
+        cands = own  # else any lane offering the manoeuvre: a lane change on the way
+    conn = cands[int(view.rng.integers(len(cands)))]
     veh.route = [conn, lanes[conn].successors[0]]
     veh.required_lane = lanes[conn].predecessors[0]
     veh.junction = lanes[conn].intersection_id
@@ -139,16 +140,18 @@ def path_ahead(veh: Vehicle, view: TrafficView) -> list[tuple[int, float]]:
 def _leader(
     veh: Vehicle, view: TrafficView, path: list[tuple[int, float]]
 ) -> tuple[float, float] | None:
-    """(bumper gap [m], leader speed [m/s]) of the nearest vehicle ahead on the path."""
+    """(bumper gap [m], leader speed [m/s]) of the nearest vehicle ahead on the path,
+    including vehicles on sibling connectors (same entry lane) while the two still overlap."""
     for k, (lid, off) in enumerate(path):
-        best = None
-        for s_o, other in view.occupants.get(lid, []):
-            if other is veh:
-                continue
-            if k == 0 and s_o <= veh.s:
-                continue
-            best = (off + s_o, other)
-            break
+        best: tuple[float, Vehicle] | None = None
+        lanes = [(lid, float("inf")), *view.tables.siblings.get(lid, [])]
+        for lane, s_max in lanes:
+            for s_o, other in view.occupants.get(lane, []):
+                if other is veh or (k == 0 and s_o <= veh.s) or s_o > s_max:
+                    continue
+                if best is None or off + s_o < best[0]:
+                    best = (off + s_o, other)
+                break
         if best is not None:
             gap = best[0] - (veh.length + best[1].length) / 2
             if gap < LOOKAHEAD_M:
@@ -177,6 +180,11 @@ def decide_accel(veh: Vehicle, view: TrafficView) -> float:
     leader = _leader(veh, view, path)
     if leader is not None:
         acc = min(acc, idm_follow(veh.v, v0, leader[0], veh.v - leader[1], veh.idm))
+    other = lane_change_other_lane(veh)
+    if other >= 0:  # straddling two lanes: keep distance to the leader in both
+        gap, _, lead, _ = _neighbour_gaps(veh, other, view)
+        if lead is not None:
+            acc = min(acc, idm_follow(veh.v, v0, gap, veh.v - lead.v, veh.idm))
     half = veh.length / 2
     lanes = view.road_map.lanes
     for lid, off in path:
@@ -219,7 +227,24 @@ def _neighbour_gaps(
     return ahead[0], behind[0], ahead[1], behind[1]
 
 
+def _merging_nearby(veh: Vehicle, target: int, view: TrafficView) -> bool:
+    """Someone within LC_CLEAR_M is already changing into `target`, or out of it into ours."""
+    for lane in (target, veh.lane):
+        for s_o, other in view.occupants.get(lane, []):
+            if other is veh or abs(s_o - veh.s) > LC_CLEAR_M or not other.in_lane_change:
+                continue
+            if other.lc_target == target or (
+                other.lc_source == target and other.lc_target == veh.lane
+            ):
+                return True
+    return False
+
+
 def _safe_to_change(veh: Vehicle, target: int, view: TrafficView) -> bool:
+    """MOBIL-style safety: room ahead and behind on `target`, nobody braking harder than
+    lane_change_safe_decel_mps2 for us, and nobody else merging into the same gap."""
+    if _merging_nearby(veh, target, view):
+        return False
     g_front, g_back, lead, foll = _neighbour_gaps(veh, target, view)
     b_safe = veh.driver.lane_change_safe_decel_mps2
     if g_front < 2.0 + 0.3 * veh.v or g_back < 1.5:

@@ -16,7 +16,7 @@ class RoadMapConfig:
     """
 
     grid: tuple[int, int] = (4, 4)
-    spacing_m: tuple[float, float] = (75.0, 120.0)
+    spacing_m: tuple[float, float] = (65.0, 105.0)
     jitter_m: float = 8.0
     origin_m: tuple[float, float] = (150.0, 150.0)  # SW corner of the network in the canvas
     drop_edge_prob: float = 0.12  # interior grid edges removed (T junctions, corners)
@@ -31,7 +31,7 @@ class RoadMapConfig:
     crossing_prob: float = 0.85  # intersection arms with a zebra crossing
     midblock_crossing_prob: float = 0.3  # roads longer than 80 m with a mid-block crossing
     speed_limit_mps: tuple[float, float] = (11.2, 13.9)  # 25 mph Boston .. 50 km/h
-    corner_radius_m: float = 6.0  # kerb radius at intersection corners
+    corner_radius_m: float = 5.0  # kerb radius at intersection corners
 
 
 @dataclass(frozen=True)
@@ -52,6 +52,7 @@ class DriverConfig:
     lane_change_duration_s: float = 3.5
     lane_change_safe_decel_mps2: float = 2.5  # MOBIL b_safe for the new follower
     discretionary_gain_mps: float = 1.5  # leader this much slower than desired -> overtake
+    keep_lane_prob: float = 0.8  # pick the manoeuvre from the current lane when it offers it
 
 
 @dataclass(frozen=True)
@@ -99,7 +100,9 @@ class EgoExpertConfig:
 
     turn_probs: tuple[float, float, float] = (0.1, 0.45, 0.45)  # straight, left, right
     driver: DriverConfig = field(
-        default_factory=lambda: DriverConfig(speed_factor=(0.9, 1.0), headway_s=(1.4, 1.6))
+        default_factory=lambda: DriverConfig(
+            speed_factor=(0.9, 1.0), headway_s=(1.4, 1.6), keep_lane_prob=0.4
+        )
     )
     parking_road_prob: float = 0.7  # start on a road with kerb-side parking (showcase room)
     showcase: bool = True  # a construction zone and a trailer parked 15-40 m ahead, a bus,

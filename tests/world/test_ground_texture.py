@@ -74,9 +74,13 @@ def test_straight_road_cross_section_layers(road_map: RoadMap, texture: GroundTe
 
 
 def test_lane_divider_is_dashed(road_map: RoadMap, texture: GroundTexture) -> None:
-    marking = next(m for m in road_map.markings if m.kind == "lane_divider")
+    midblock = {c.road_id for c in road_map.crossings if c.intersection_id < 0}
+    marking = next(
+        m for m in road_map.markings if m.kind == "lane_divider" and m.road_id not in midblock
+    )
     dash, gap = gt.LANE_DASH_M
-    for k in range(3):
+    k0 = int(marking.line.length / 2 / (dash + gap))  # mid-road: clear of end-of-road zebras
+    for k in range(k0, k0 + 3):
         s_dash = gap / 2 + dash / 2 + k * (dash + gap)
         assert _close(texture.sample(marking.line.interpolate(s_dash)), gt.WHITE_BGR)
         assert _close(
