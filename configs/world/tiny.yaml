@@ -1,4 +1,4 @@
-# WorldConfig, config_hash 6da8166f250c
+# WorldConfig, config_hash 1df3c8f0e975
 name: tiny
 version: v1.0-mini
 location: boston-seaport
@@ -26,10 +26,10 @@ road_map:
   speed_limit_mps: [11.2, 13.9]
   corner_radius_m: 5.0
 traffic:
-  vehicles_per_lane_km: 8.0
+  vehicles_per_lane_km: 10.0
   vehicle_mix: {vehicle.car: 0.78, vehicle.truck: 0.07, vehicle.bus.rigid: 0.04, vehicle.motorcycle: 0.05,
     vehicle.bicycle: 0.04, vehicle.construction: 0.02}
-  parked_fraction: 0.45
+  parked_fraction: 0.6
   parked_mix: {vehicle.car: 0.8, vehicle.truck: 0.07, vehicle.trailer: 0.04, vehicle.construction: 0.02,
     vehicle.motorcycle: 0.04, vehicle.bicycle: 0.03}
   construction_zones: 3

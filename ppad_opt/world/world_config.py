@@ -62,7 +62,7 @@ class TrafficConfig:
     Densities are per kilometre of lane (vehicles) / sidewalk (pedestrians).
     """
 
-    vehicles_per_lane_km: float = 8.0
+    vehicles_per_lane_km: float = 10.0
     vehicle_mix: dict[str, float] = field(
         default_factory=lambda: {
             "vehicle.car": 0.78,
@@ -73,7 +73,7 @@ class TrafficConfig:
             "vehicle.construction": 0.02,
         }
     )
-    parked_fraction: float = 0.45  # of the kerb-side parking spots
+    parked_fraction: float = 0.6  # of the kerb-side parking spots
     parked_mix: dict[str, float] = field(
         default_factory=lambda: {
             "vehicle.car": 0.80,
