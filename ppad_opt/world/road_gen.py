@@ -114,13 +114,6 @@ def _generate(cfg: RoadMapConfig, location: str, rng: np.random.Generator) -> Ro
         roads=roads,
         lanes=lanes,
         intersections=intersections,
-        crossings=[],
-        stop_lines=[],
-        sidewalks=[],
-        markings=[],
-        ped_nodes=np.zeros((0, 2)),
-        ped_edges=[],
-        parking_spots=[],
     )
     add_road_features(road_map, cfg, rng)
     return road_map

@@ -188,13 +188,13 @@ class RoadMap:
     roads: list[Road]
     lanes: list[Lane]
     intersections: list[Intersection]
-    crossings: list[Crossing]
-    stop_lines: list[StopLine]
-    sidewalks: list[np.ndarray]
-    markings: list[Marking]
-    ped_nodes: np.ndarray
-    ped_edges: list[PedEdge]
-    parking_spots: list[ParkingSpot]
+    crossings: list[Crossing] = field(default_factory=list)
+    stop_lines: list[StopLine] = field(default_factory=list)
+    sidewalks: list[np.ndarray] = field(default_factory=list)
+    markings: list[Marking] = field(default_factory=list)
+    ped_nodes: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    ped_edges: list[PedEdge] = field(default_factory=list)
+    parking_spots: list[ParkingSpot] = field(default_factory=list)
 
     def road_polygon(self, road: Road) -> np.ndarray:
         """(K, 2) curb-to-curb outline of a road segment (intersections excluded)."""

@@ -106,13 +106,6 @@ def crossroads() -> RoadMap:
         roads=[],
         lanes=lanes,
         intersections=[junction],
-        crossings=[],
-        stop_lines=[],
-        sidewalks=[],
-        markings=[],
-        ped_nodes=np.zeros((0, 2)),
-        ped_edges=[],
-        parking_spots=[],
     )
 
 
