@@ -45,7 +45,77 @@ def bench_data(out: Path, scenes: int) -> dict[str, float]:
     }
 
 
+EVAL_TARGET_SAMPLES = 6019  # nuScenes val keyframes
+EVAL_TARGET_SECONDS = 20.0  # issue: all detectors, both conventions, this 2-core machine
+
+
+def bench_cache(out: Path) -> Path:
+    """The `bench` preset's val split as a cache under out/ (generated once, then reused)."""
+    from ppad_opt.data.cache import CacheError, open_cache
+    from ppad_opt.data.converter import convert
+    from ppad_opt.world.generate import generate_world
+    from ppad_opt.world.presets import BENCH
+
+    cache = out / "bench_val_cache"
+    try:
+        open_cache(cache)
+        return cache
+    except CacheError:
+        pass
+    world = out / "bench_world"
+    generate_world(BENCH, 0, world, overwrite=True, progress=True)
+    convert(world, BENCH.version, cache, split="val", overwrite=True)
+    return cache
+
+
+def bench_eval_all(out: Path, data: Path | None, samples: int) -> dict[str, float]:
+    """Metrics core on `samples` records (the cache repeated), then the whole `ppad eval`
+    path (plans file, validation, metrics, kinematics, metrics.json/CSV) on the cache."""
+    from ppad_opt.data.cache import open_cache
+    from ppad_opt.evaluate import evaluate
+    from ppad_opt.metrics.bench import bench_eval, constant_velocity_plan
+    from ppad_opt.metrics.metrics_config import MetricsConfig
+    from ppad_opt.pipeline import plan
+    from ppad_opt.planners import make_planner
+
+    cfg = MetricsConfig()
+    cache = open_cache(data if data is not None else bench_cache(out))
+    t0 = time.perf_counter()
+    base = [cache.record(i) for i in range(len(cache))]
+    load_s = time.perf_counter() - t0
+    records = [base[i % len(base)] for i in range(samples)]
+    core = bench_eval(records, [constant_velocity_plan(r, cfg) for r in records], cfg)
+    plans = plan(cache, make_planner(name="constant-velocity"), out / "cv.jsonl", progress=False)
+    t1 = time.perf_counter()
+    evaluate(cache, plans, out / "eval", cfg, progress=False)
+    full_s = time.perf_counter() - t1
+    return core | {
+        "distinct_records": float(len(base)),
+        "record_decode_ms": 1e3 * load_s / max(len(base), 1),
+        "full_eval_samples": float(len(cache)),
+        "full_eval_s": full_s,
+        "full_eval_samples_per_s": len(cache) / full_s,
+    }
+
+
 def run_bench(what: str, out: Path, args: argparse.Namespace) -> int:
+    if what == "eval":
+        res = bench_eval_all(out, args.data, args.samples)
+        target = EVAL_TARGET_SECONDS * res["samples"] / EVAL_TARGET_SAMPLES
+        print(f"ppad bench eval: {int(res['samples'])} samples ({int(res['distinct_records'])} "
+              "distinct bench-preset records repeated), detectors grid, grid_uniad, box + curb, "
+              "conventions stp3 + uniad")  # fmt: skip
+        print(f"metrics: {res['seconds']:.1f} s wall ({res['samples_per_s']:.0f} samples/s, "
+              f"{res['cpu_seconds']:.1f} s CPU), target <= {target:.0f} s: "
+              f"{'yes' if res['seconds'] <= target else 'NO'}; peak memory "
+              f"{res['peak_rss_mb']:.0f} MB (target < 2048)")  # fmt: skip
+        print(f"whole `ppad eval` path incl. plans I/O, validation, kinematics, files: "
+              f"{res['full_eval_samples_per_s']:.0f} samples/s on "
+              f"{int(res['full_eval_samples'])} samples; cache record decoding "
+              f"{res['record_decode_ms']:.2f} ms/record")  # fmt: skip
+        atomic_write_json(out / "bench_eval.json", res, indent=2)
+        print(f"results: {out / 'bench_eval.json'}")
+        return 0
     if what != "data":
         raise ValueError(f"unknown benchmark {what!r}")
     res = bench_data(out, args.scenes)

@@ -64,6 +64,41 @@ def cmd_summary(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_plan(args: argparse.Namespace) -> int:
+    from ppad_opt.data.cache import open_cache
+    from ppad_opt.pipeline import plan
+    from ppad_opt.planners import make_planner
+
+    if (args.planner is None) == (args.checkpoint is None):
+        raise ValueError("give exactly one of --planner NAME or --checkpoint CKPT")
+    planner = make_planner(name=args.planner, checkpoint=args.checkpoint, device=args.device)
+    out = plan(open_cache(args.data), planner, args.out)
+    print(f"wrote {out}")
+    return 0
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    from ppad_opt.data.cache import open_cache
+    from ppad_opt.eval_report import compare_tables, format_tables
+    from ppad_opt.evaluate import evaluate
+    from ppad_opt.metrics.metrics_config import MetricsConfig
+
+    cfg = load_config(args.config, MetricsConfig) if args.config else MetricsConfig()
+    cfg = apply_overrides(cfg, args.overrides)
+    cache = open_cache(args.data)
+    out = Path(args.out)
+    results = {}
+    for plans in args.plans:
+        target = out if len(args.plans) == 1 else out / Path(plans).stem
+        res = evaluate(cache, plans, target, cfg, skip_invalid=args.skip_invalid)
+        results[Path(plans).stem] = res
+    first = next(iter(results.values()))
+    if first.rank == 0:
+        print(format_tables(first) if len(results) == 1 else compare_tables(results))
+        print(f"results: {out}")
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from ppad_opt.demo import run_demo
 
@@ -104,6 +139,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("caches", nargs="+")
     p.set_defaults(func=cmd_summary)
 
+    from learned.train import add_train_arguments  # builds the parser without importing torch
+
+    p = sub.add_parser("train", help="train a model (plain, or under torchrun for DDP)")
+    add_train_arguments(p)
+
+    p = sub.add_parser("plan", help="write a plans file (JSON Lines) for every sample of a cache")
+    p.add_argument("--data", required=True, help="a cache written by ppad convert")
+    who = p.add_mutually_exclusive_group()
+    who.add_argument("--planner", help="gt | constant-velocity | go-straight")
+    who.add_argument("--checkpoint", help="a checkpoint (.pt) or training run directory")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--out", required=True, help="plans file to write")
+    p.set_defaults(func=cmd_plan)
+
+    p = sub.add_parser("eval", help="nuScenes planning metrics, every convention, one table")
+    p.add_argument("--data", required=True, help="the cache the plans were made on")
+    p.add_argument("--plans", required=True, nargs="+", help="one or more plans files")
+    p.add_argument("--out", required=True, help="results directory (metrics.json, CSV)")
+    p.add_argument("--config", help="a MetricsConfig YAML (default: configs/metrics.yaml)")
+    p.add_argument("--skip-invalid", action="store_true", help="drop and count bad samples")
+    p.add_argument("overrides", nargs="*", metavar="key=value")
+    p.set_defaults(func=cmd_eval)
+
     p = sub.add_parser("demo", help="the end-to-end demo on the embedded demo world")
     p.add_argument("--out", default="out/demo")
     p.add_argument("--seed", type=int, default=0)
@@ -111,15 +169,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("bench", help="benchmarks, printed as ratios against named baselines")
-    p.add_argument("what", choices=["data"])
+    p.add_argument("what", choices=["data", "eval"])
     p.add_argument("--out", default="out/bench")
-    p.add_argument("--scenes", type=int, default=2, help="demo-size scenes to generate")
+    p.add_argument("--scenes", type=int, default=2, help="data: demo-size scenes to generate")
+    p.add_argument("--data", type=Path, help="eval: a cache (default: the bench preset's val)")
+    p.add_argument("--samples", type=int, default=6019, help="eval: records to score")
     p.set_defaults(func=cmd_bench)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `ppad` console script."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["train"]:  # its own parser: --resume may follow the key=value overrides
+        from learned.train import main as train_main
+
+        return train_main(argv[1:])
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))

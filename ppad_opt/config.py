@@ -394,10 +394,23 @@ def config_hash(cfg: Any) -> str:
     return hashlib.sha256(canonical.encode("utf-8")).hexdigest()[:12]
 
 
+class _Dumper(yaml.SafeDumper):
+    """SafeDumper that double-quotes strings holding YAML line breaks (NEL, LS, PS), which a
+    plain scalar would turn into spaces on reading back."""
+
+
+def _str_representer(dumper: yaml.SafeDumper, value: str) -> yaml.ScalarNode:
+    style = '"' if any(c in value for c in "\x85\u2028\u2029") else None
+    return dumper.represent_scalar("tag:yaml.org,2002:str", value, style=style)
+
+
+_Dumper.add_representer(str, _str_representer)
+
+
 def dump_config(cfg: Any, path: str | Path) -> Path:
     """Write ``cfg`` as YAML atomically; ``load_config(path, type(cfg)) == cfg``. Returns path."""
     header = f"# {type(cfg).__qualname__}, config_hash {config_hash(cfg)}\n"
-    body = yaml.safe_dump(
-        to_dict(cfg), sort_keys=False, allow_unicode=True, default_flow_style=None
+    body = yaml.dump(
+        to_dict(cfg), Dumper=_Dumper, sort_keys=False, allow_unicode=True, default_flow_style=None
     )
     return atomic_write_text(path, header + body)

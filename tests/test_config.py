@@ -313,3 +313,12 @@ def test_config_hash_is_short_stable_and_canonical() -> None:
     ).hexdigest()[:12]
     assert h == expected
     assert config_hash(from_dict(RootConfig, {"name": "x", "lr": 1})) == h  # 1 -> 1.0
+
+
+def test_strings_with_yaml_line_breaks_round_trip(tmp_path: Path) -> None:
+    """NEL / LS / PS read back as spaces from plain YAML scalars (found by hypothesis)."""
+    traffic = TrafficConfig(
+        idm_headway_s=1.0, num_agents=0, spawn=False, kinds=("\x85", "a\u2028b")
+    )
+    cfg = RootConfig(name="p", world=WorldConfig(traffic=traffic))
+    assert load_config(dump_config(cfg, tmp_path / "c.yaml"), RootConfig) == cfg

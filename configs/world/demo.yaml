@@ -1,4 +1,4 @@
-# WorldConfig, config_hash fd32c2a87511
+# WorldConfig, config_hash 2c85c3278820
 name: demo
 version: v1.0-trainval
 location: boston-seaport
@@ -7,6 +7,8 @@ num_val_scenes: 4
 scene_duration_s: 20.0
 sim_dt_s: 0.1
 keyframe_every: 5
+min_ego_travel_m: 40.0
+curation_attempts: 6
 road_map:
   grid: [4, 4]
   spacing_m: [65.0, 105.0]

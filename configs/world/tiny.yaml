@@ -1,4 +1,4 @@
-# WorldConfig, config_hash 1df3c8f0e975
+# WorldConfig, config_hash f1404fbf9faa
 name: tiny
 version: v1.0-mini
 location: boston-seaport
@@ -7,6 +7,8 @@ num_val_scenes: 1
 scene_duration_s: 5.0
 sim_dt_s: 0.1
 keyframe_every: 5
+min_ego_travel_m: 40.0
+curation_attempts: 6
 road_map:
   grid: [3, 3]
   spacing_m: [80.0, 100.0]

@@ -1,7 +1,9 @@
 """`ppad world`: road map -> simulated scenes -> rendered sensors -> a nuScenes dataroot.
 
 Everything is a pure function of (config, seed): the map uses the stream `[seed, 0]`, scene k
-the stream `[seed, 1, k]`, so adding scenes never changes the earlier ones.
+the stream `[seed, 1, k, attempt]`, so adding scenes never changes the earlier ones. A scene
+whose ego travels less than `min_ego_travel_m` is drawn again with the next attempt (clip
+curation, like nuScenes' hand-picked scenes); the last attempt is kept regardless.
 """
 
 import time
@@ -60,9 +62,19 @@ def simulate_scenes(
     logs = []
     names = list(train) + list(val)
     for k, name in enumerate(tqdm(names, desc="simulate", disable=not progress, unit="scene")):
-        sim = Simulator(road_map, tables, cfg, np.random.default_rng([seed, 1, k]))
-        logs.append(sim.run(name, FIRST_SCENE_T0_US + k * SCENE_SPACING_US))
+        t0_us = FIRST_SCENE_T0_US + k * SCENE_SPACING_US
+        for attempt in range(max(cfg.curation_attempts, 1)):
+            rng = np.random.default_rng([seed, 1, k, attempt])
+            log = Simulator(road_map, tables, cfg, rng).run(name, t0_us)
+            if ego_travel_m(log) >= cfg.min_ego_travel_m:
+                break  # else: a clip where the ego barely moves; draw it again
+        logs.append(log)
     return logs
+
+
+def ego_travel_m(log: SceneLog) -> float:
+    """Length of the ego's path over the scene [m]."""
+    return float(np.linalg.norm(np.diff(log.ego.xy, axis=0), axis=1).sum())
 
 
 def generate_world(

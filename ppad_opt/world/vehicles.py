@@ -29,6 +29,8 @@ LC_MIN_SPEED_MPS = 2.0
 LC_FULL_RATE_SPEED_MPS = 5.0  # slower vehicles change lanes proportionally more slowly
 LC_CLEAR_M = 25.0  # no lane change while another vehicle this close merges into that gap
 LC_CHECK_PERIOD_S = 1.0
+LONG_VEHICLE_M = 7.0  # longer vehicles are posed along the chord under their axles
+CHORD_FRACTION = 0.4  # axle points at +-0.4 L around the centre
 REPLAN_AFTER_S = 6.0  # give up a mandatory lane change after waiting this long
 
 
@@ -61,6 +63,7 @@ class Vehicle:
     lc_timer: float = 0.0
     wait_s: float = 0.0
     stopped_s: float = 0.0  # time continuously at standstill [s]
+    prev_lane: int = -1  # the lane before the current one
 
     @property
     def length(self) -> float:
@@ -344,6 +347,7 @@ def advance(veh: Vehicle, view: TrafficView, dt: float) -> None:
         if not veh.route:
             plan_movement(veh, view)
         prev_kind = lanes[veh.lane].kind
+        veh.prev_lane = veh.lane
         veh.lane = veh.route.pop(0)
         if lanes[veh.lane].kind is LaneKind.ROAD and prev_kind is LaneKind.CONNECTOR:
             plan_movement(veh, view)
@@ -378,9 +382,33 @@ def approach(veh: Vehicle, view: TrafficView, dt: float) -> Approach | None:
     return Approach(veh.id, veh.route[0], to_line, eta, veh.v < 0.5, committed)
 
 
+def _path_point(veh: Vehicle, view: TrafficView, s: float) -> tuple[float, float]:
+    """Point of the vehicle's path at arc length s of its current lane, reaching back into
+    the lane it came from (s < 0) or ahead into its route (s > length)."""
+    geom = view.tables.geom
+    lane, length = veh.lane, geom[veh.lane].length
+    if s < 0.0 and veh.prev_lane >= 0:
+        lane, s = veh.prev_lane, geom[veh.prev_lane].length + s
+    elif s > length and veh.route:
+        lane, s = veh.route[0], s - length
+    x, y, _ = geom[lane].pose(s, veh.d)
+    return x, y
+
+
 def pose(veh: Vehicle, view: TrafficView) -> tuple[float, float, float]:
-    """(x, y, yaw) of the box centre in the map frame."""
-    x, y, yaw = view.tables.geom[veh.lane].pose(veh.s, veh.d)
+    """(x, y, yaw) of the box centre in the map frame.
+
+    Long vehicles (buses, trucks, trailers) are aligned with the chord between the path
+    points under their front and rear instead of the tangent at their centre, so their body
+    tracks the path in turns rather than swinging its rear across the next lane.
+    """
+    geom = view.tables.geom[veh.lane]
+    x, y, yaw = geom.pose(veh.s, veh.d)
+    if veh.length > LONG_VEHICLE_M:
+        half = CHORD_FRACTION * veh.length
+        xa, ya = _path_point(veh, view, veh.s - half)
+        xb, yb = _path_point(veh, view, veh.s + half)
+        yaw = float(np.arctan2(yb - ya, xb - xa))
     if veh.d_rate != 0.0:
         yaw += float(np.arctan2(veh.d_rate, max(veh.v, 1.0)))
     return x, y, yaw

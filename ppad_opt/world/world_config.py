@@ -159,6 +159,10 @@ class WorldConfig:
     scene_duration_s: float = 20.0  # nuScenes scenes are 20 s
     sim_dt_s: float = 0.1
     keyframe_every: int = 5  # 2 Hz keyframes at 0.1 s steps
+    # nuScenes' 20 s clips were picked for interesting driving; likewise a scene whose ego
+    # travels less than this is drawn again (up to curation_attempts times) [m]
+    min_ego_travel_m: float = 40.0
+    curation_attempts: int = 6
     road_map: RoadMapConfig = field(default_factory=RoadMapConfig)
     traffic: TrafficConfig = field(default_factory=TrafficConfig)
     ego_expert: EgoExpertConfig = field(default_factory=EgoExpertConfig)

@@ -1,0 +1,17 @@
+"""`build_model`: the model named by a `ModelConfig`, one explicit branch per model."""
+
+from __future__ import annotations
+
+from torch import nn
+
+from learned.ego_mlp import EgoMLP
+from learned.train_config import ModelConfig
+
+__all__ = ["build_model"]
+
+
+def build_model(cfg: ModelConfig) -> nn.Module:
+    """A freshly initialised model (uses the global torch RNG; seed it first)."""
+    if cfg.name == "ego_mlp":
+        return EgoMLP(cfg.ego_mlp)
+    raise ValueError(f"unknown model name {cfg.name!r}")  # unreachable: ModelConfig checks it

@@ -1,0 +1,233 @@
+"""Kinematic checks of a plan, on the plan densified to 0.1 s (METRICS.md, REFINE.md).
+
+numpy/scipy only: the refine layer imports this module (never import torch here).
+
+Densification (REFINE.md "Densify"): the 6 waypoints at 0.5 s plus the current ego position
+(0, 0) at t = 0 are interpolated per axis by a cubic spline in time with a clamped start
+(x'(0) = the current ego velocity v0) and a not-a-knot far end, then sampled every
+``knot_dt_s`` (31 knots over 3 s). From the spline:
+
+- velocity v = x', acceleration a = x'', jerk j = x''' (piecewise constant per 0.5 s interval);
+- speed |v|; heading = atan2(v_y, v_x) where |v| >= ``MIN_SPEED_FOR_HEADING_MPS``, otherwise the
+  previous knot's heading (+y = pi/2, straight ahead in the planning frame, before the first
+  moving knot);
+- longitudinal acceleration a . t_hat and lateral acceleration a . n_hat, with t_hat the heading
+  unit vector and n_hat its left normal (lateral > 0 = accelerating to the left);
+- curvature kappa = (v_x a_y - v_y a_x) / |v|^3 where |v| >= 0.5 m/s, else 0 (left turns > 0);
+- yaw rate = kappa * speed [rad/s].
+
+All positions are in the planning frame (LiDAR_TOP at t0: x right, y forward) [m], times [s].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+__all__ = [
+    "KINEMATIC_QUANTITIES",
+    "MIN_SPEED_FOR_HEADING_MPS",
+    "DenseTrajectory",
+    "KinematicLimits",
+    "KinematicReport",
+    "check_kinematics",
+    "densify",
+    "kinematic_values",
+]
+
+MIN_SPEED_FOR_HEADING_MPS = 0.5  # [m/s] below it heading is held and curvature is 0 (brief)
+
+# Checked quantities, in report order; each maps to one `KinematicLimits` field.
+KINEMATIC_QUANTITIES: tuple[str, ...] = (
+    "speed",
+    "accel",
+    "decel",
+    "lat_accel",
+    "jerk",
+    "curvature",
+    "yaw_rate",
+)
+
+
+@dataclass(frozen=True)
+class KinematicLimits:
+    """Limits a plan is checked against; all magnitudes (>= 0).
+
+    Defaults are urban-driving comfort / vehicle limits. The nuPlan ones come from
+    nuplan-devkit `ego_is_comfortable` (`planning/metrics/evaluation_metrics/common/`).
+    """
+
+    max_speed_mps: float = 16.7  # [m/s] 60 km/h: a 50 km/h urban limit plus margin (ours)
+    max_accel_mps2: float = 2.40  # [m/s^2] nuPlan max_lon_accel
+    max_decel_mps2: float = 4.05  # [m/s^2] nuPlan min_lon_accel = -4.05
+    max_lat_accel_mps2: float = 4.89  # [m/s^2] nuPlan max_abs_lat_accel
+    max_jerk_mps3: float = 8.37  # [m/s^3] |jerk vector|, nuPlan max_abs_mag_jerk
+    max_curvature_per_m: float = 0.2  # [1/m] 5 m turning radius ~ tan(30 deg) / 2.588 m (Zoe)
+    max_yaw_rate_rps: float = 0.95  # [rad/s] nuPlan max_abs_yaw_rate
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if not value > 0:
+                raise ValueError(f"KinematicLimits.{f.name}: expected > 0, got {value}")
+
+    def as_dict(self) -> dict[str, float]:
+        """Quantity name (`KINEMATIC_QUANTITIES`) -> limit."""
+        return {
+            "speed": self.max_speed_mps,
+            "accel": self.max_accel_mps2,
+            "decel": self.max_decel_mps2,
+            "lat_accel": self.max_lat_accel_mps2,
+            "jerk": self.max_jerk_mps3,
+            "curvature": self.max_curvature_per_m,
+            "yaw_rate": self.max_yaw_rate_rps,
+        }
+
+
+@dataclass(frozen=True)
+class DenseTrajectory:
+    """A plan densified to K knots (K = 31 for 3 s at 0.1 s), planning frame.
+
+    t: (K,) [s] from 0; xy: (K, 2) [m] (xy[0] = (0, 0)); velocity: (K, 2) [m/s];
+    accel: (K, 2) [m/s^2]; jerk: (K, 2) [m/s^3]; heading: (K,) [rad] CCW from +x;
+    speed: (K,) [m/s]; lon_accel, lat_accel: (K,) [m/s^2]; curvature: (K,) [1/m];
+    yaw_rate: (K,) [rad/s].
+    """
+
+    t: np.ndarray
+    xy: np.ndarray
+    velocity: np.ndarray
+    accel: np.ndarray
+    jerk: np.ndarray
+    heading: np.ndarray
+    speed: np.ndarray
+    lon_accel: np.ndarray
+    lat_accel: np.ndarray
+    curvature: np.ndarray
+    yaw_rate: np.ndarray
+
+    def __post_init__(self) -> None:
+        k = self.t.shape[0]
+        for name in ("xy", "velocity", "accel", "jerk"):
+            if getattr(self, name).shape != (k, 2):
+                raise ValueError(f"DenseTrajectory.{name}: expected ({k}, 2)")
+        for name in ("heading", "speed", "lon_accel", "lat_accel", "curvature", "yaw_rate"):
+            if getattr(self, name).shape != (k,):
+                raise ValueError(f"DenseTrajectory.{name}: expected ({k},)")
+
+
+def _held_heading(velocity: np.ndarray, speed: np.ndarray) -> np.ndarray:
+    """(K,) heading of `velocity` (K, 2), held below the heading speed, +y before any."""
+    raw = np.arctan2(velocity[:, 1], velocity[:, 0])
+    moving = speed >= MIN_SPEED_FOR_HEADING_MPS
+    idx = np.where(moving, np.arange(speed.shape[0]), -1)
+    last = np.maximum.accumulate(idx)
+    return np.where(last >= 0, raw[np.maximum(last, 0)], np.pi / 2)
+
+
+def densify(
+    plan_xy: np.ndarray, v0_xy: np.ndarray, dt_s: float = 0.5, knot_dt_s: float = 0.1
+) -> DenseTrajectory:
+    """Densify a plan to knots every `knot_dt_s` (module docstring for the construction).
+
+    plan_xy: (T, 2) absolute waypoints [m] at t = dt_s, 2 dt_s, ..., T dt_s (planning frame);
+    v0_xy: (2,) current ego velocity [m/s] (planning frame), the spline's start slope.
+    Returns K = round(T dt_s / knot_dt_s) + 1 knots from t = 0 to T dt_s inclusive.
+    Raises ValueError on bad shapes, non-finite values or non-positive time steps.
+    """
+    plan = np.asarray(plan_xy, dtype=np.float64)
+    v0 = np.asarray(v0_xy, dtype=np.float64)
+    if plan.ndim != 2 or plan.shape[1] != 2 or plan.shape[0] < 1:
+        raise ValueError(f"densify: plan_xy must be (T >= 1, 2), got {plan.shape}")
+    if v0.shape != (2,):
+        raise ValueError(f"densify: v0_xy must be (2,), got {v0.shape}")
+    if not (np.isfinite(plan).all() and np.isfinite(v0).all()):
+        raise ValueError("densify: plan_xy and v0_xy must be finite")
+    if not (dt_s > 0 and knot_dt_s > 0):
+        raise ValueError(f"densify: dt_s and knot_dt_s must be > 0, got {dt_s}, {knot_dt_s}")
+    n = plan.shape[0]
+    t_way = dt_s * np.arange(n + 1)
+    pts = np.vstack([np.zeros((1, 2)), plan])
+    end_bc = "not-a-knot" if n >= 3 else (2, np.zeros(2))  # not-a-knot needs 4 points
+    spline = CubicSpline(t_way, pts, axis=0, bc_type=((1, v0), end_bc))
+    k = round(n * dt_s / knot_dt_s) + 1
+    t = np.linspace(0.0, n * dt_s, k)
+    xy, vel, acc = spline(t), spline(t, 1), spline(t, 2)
+    # x''' is piecewise constant; at a breakpoint take the interval that starts there, and
+    # the last interval's value at the end point.
+    jerk = spline(np.minimum(t + 1e-9, t[-1] - 1e-9), 3)
+    speed = np.hypot(vel[:, 0], vel[:, 1])
+    heading = _held_heading(vel, speed)
+    t_hat = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
+    n_hat = np.stack([-t_hat[:, 1], t_hat[:, 0]], axis=-1)
+    lon = (acc * t_hat).sum(-1)
+    lat = (acc * n_hat).sum(-1)
+    moving = speed >= MIN_SPEED_FOR_HEADING_MPS
+    cross = vel[:, 0] * acc[:, 1] - vel[:, 1] * acc[:, 0]
+    curvature = np.where(moving, cross / np.maximum(speed, MIN_SPEED_FOR_HEADING_MPS) ** 3, 0.0)
+    return DenseTrajectory(
+        t=t,
+        xy=xy,
+        velocity=vel,
+        accel=acc,
+        jerk=jerk,
+        heading=heading,
+        speed=speed,
+        lon_accel=lon,
+        lat_accel=lat,
+        curvature=curvature,
+        yaw_rate=curvature * speed,
+    )
+
+
+@dataclass(frozen=True)
+class KinematicReport:
+    """Per-quantity checks of one dense trajectory (keys: `KINEMATIC_QUANTITIES`).
+
+    max_value: the largest magnitude over the knots (speed |v|, accel max(a_lon, 0), decel
+    max(-a_lon, 0), lat_accel |a_lat|, jerk |j|, curvature |kappa|, yaw_rate |omega|), in the
+    quantity's unit; limit: the limit checked; excess: max(max_value - limit, 0), how far past
+    the limit; violating_knots: number of knots past the limit.
+    """
+
+    max_value: dict[str, float]
+    limit: dict[str, float]
+    excess: dict[str, float]
+    violating_knots: dict[str, int]
+
+    @property
+    def violated(self) -> dict[str, bool]:
+        """Quantity -> whether any knot is past its limit."""
+        return {q: n > 0 for q, n in self.violating_knots.items()}
+
+    @property
+    def any_violation(self) -> bool:
+        return any(n > 0 for n in self.violating_knots.values())
+
+
+def kinematic_values(dense: DenseTrajectory) -> dict[str, np.ndarray]:
+    """Quantity -> (K,) non-negative magnitudes that `check_kinematics` compares to limits."""
+    return {
+        "speed": dense.speed,
+        "accel": np.maximum(dense.lon_accel, 0.0),
+        "decel": np.maximum(-dense.lon_accel, 0.0),
+        "lat_accel": np.abs(dense.lat_accel),
+        "jerk": np.hypot(dense.jerk[:, 0], dense.jerk[:, 1]),
+        "curvature": np.abs(dense.curvature),
+        "yaw_rate": np.abs(dense.yaw_rate),
+    }
+
+
+def check_kinematics(dense: DenseTrajectory, limits: KinematicLimits) -> KinematicReport:
+    """Compare every quantity of `dense` with `limits` (strictly greater = violation)."""
+    lim = limits.as_dict()
+    values = kinematic_values(dense)
+    max_value = {q: float(values[q].max(initial=0.0)) for q in KINEMATIC_QUANTITIES}
+    return KinematicReport(
+        max_value=max_value,
+        limit=lim,
+        excess={q: max(max_value[q] - lim[q], 0.0) for q in KINEMATIC_QUANTITIES},
+        violating_knots={q: int((values[q] > lim[q]).sum()) for q in KINEMATIC_QUANTITIES},
+    )

@@ -1,0 +1,113 @@
+"""`ego-mlp` and every trained network: the adapter from `learned.planner.CheckpointPlanner`.
+
+The network returns one plan per command, (B, 3, T, 2) [m] in each sample's planning frame,
+indexed by `Command`; the plan evaluated is the one of the sample's GT command (VAD's
+protocol, `command_source: gt`) and all three are stored in `ego_plans_per_command`.
+torch and `learned` are imported only when a checkpoint planner is built, so `ppad_opt` and
+the baseline planners import without them.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ppad_opt.plans import PlanFlags, PlanRecord, Producer
+from ppad_opt.types import Command
+
+if TYPE_CHECKING:
+    from ppad_opt.data.cache import Cache
+    from ppad_opt.data.data_config import DataConfig
+
+__all__ = ["CheckpointPlanner", "file_sha256"]
+
+
+def file_sha256(path: str | Path, digits: int = 12) -> str:
+    """First `digits` hex digits of the sha256 of a file (read in 1 MiB chunks)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()[:digits]
+
+
+class CheckpointPlanner:
+    """Plans with a trained checkpoint through `learned.planner.CheckpointPlanner`.
+
+    checkpoint: a checkpoint file or a run directory (its newest checkpoint); device: torch
+    device string; batch_size: samples per forward pass; data_config: the batch layout,
+    default the network's own (`model.data_config`), which is what it was trained with;
+    model: an already built `learned` planner (tests), instead of loading `checkpoint`.
+
+    Read from the network where it has them (else the defaults in brackets): `model_name`
+    ("ego_mlp" -> name "ego-mlp"), `checkpoint` (the resolved file, hashed), `config_hash`
+    [None], `ego_status_in_planner` [True], `ego_status_in_bev` [False]. It is called as
+    `model.plan(batch)` and must return (B, 3, T, 2) plans indexed by `Command`.
+    """
+
+    def __init__(
+        self,
+        checkpoint: str | Path,
+        device: str = "cpu",
+        batch_size: int = 64,
+        data_config: DataConfig | None = None,
+        model: Any = None,
+    ) -> None:
+        if model is None:
+            from learned.planner import CheckpointPlanner as LearnedPlanner
+
+            model = LearnedPlanner(checkpoint, device)
+        self.model = model
+        self.checkpoint = Path(getattr(model, "checkpoint", None) or checkpoint)
+        self.batch_size = batch_size
+        self.data_config = data_config if data_config is not None else model.data_config
+        name = getattr(model, "name", None) or getattr(model, "model_name", None) or "ego-mlp"
+        self.name: str = str(name).replace("_", "-")
+        self.flags = PlanFlags(
+            ego_status_in_bev=bool(getattr(model, "ego_status_in_bev", False)),
+            ego_status_in_planner=bool(getattr(model, "ego_status_in_planner", True)),
+            command_source="gt",
+        )
+
+    def producer(self) -> Producer:
+        digest = file_sha256(self.checkpoint) if self.checkpoint.is_file() else None
+        config = getattr(self.model, "config_hash", None)
+        return Producer(self.name, checkpoint_sha256=digest, config_hash=config)
+
+    def _forward(self, batch: Any) -> np.ndarray:
+        import torch
+
+        with torch.no_grad():
+            out = self.model.plan(batch)
+        plans = out.detach().to("cpu", torch.float64).numpy()
+        if plans.ndim != 4 or plans.shape[:2] != (batch.batch_size, len(Command)):
+            raise ValueError(
+                f"{self.name}: the network returned plans of shape {plans.shape}, expected "
+                f"({batch.batch_size}, {len(Command)}, T, 2)"
+            )
+        return plans
+
+    def plan_cache(self, cache: Cache, indices: Sequence[int]) -> Iterator[PlanRecord]:
+        """Batched forward passes over `indices` (in order); one record per sample."""
+        from torch.utils.data import DataLoader
+
+        from ppad_opt.data.batch import collate
+        from ppad_opt.data.dataset import PlanningDataset
+
+        dataset = PlanningDataset(cache, self.data_config, indices=list(indices))
+        loader = DataLoader(dataset, batch_size=self.batch_size, shuffle=False, collate_fn=collate)
+        for batch in loader:
+            plans = self._forward(batch)
+            commands = batch.command.tolist()
+            for b, token in enumerate(batch.sample_token):
+                command = Command(int(commands[b]))
+                yield PlanRecord(
+                    sample_token=token,
+                    command=command,
+                    ego_plan=plans[b, command].copy(),
+                    ego_plans_per_command=plans[b].copy(),
+                )

@@ -1,0 +1,188 @@
+"""`validate_plans`: does a plans file hold one valid plan for every sample of a cache?
+
+Checked: the dataset fingerprint (always fatal), missing samples, unknown and duplicate tokens,
+array shapes (T from the cache's `ConvertConfig.future_steps`), NaN/inf, the command (under
+`command_source: gt` it must be the cache's GT command) and refined plans present either in all
+records or in none. Every problem names the sample token and the field; with `skip_invalid`
+the bad samples are dropped and counted, so metrics never silently average over garbage.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ppad_opt.plans import (
+    AgentForecasts,
+    PlanRecord,
+    PlansError,
+    PlansHeader,
+    Problem,
+    dataset_fingerprint,
+)
+from ppad_opt.types import Command
+
+if TYPE_CHECKING:
+    from ppad_opt.data.cache import Cache
+
+__all__ = ["ValidationReport", "record_problems", "validate_plans"]
+
+
+@dataclass(frozen=True)
+class ValidationReport:
+    """The records that passed `validate_plans`, aligned with their cache sample indices.
+
+    indices: ascending cache sample indices evaluated; records: their plans (same order);
+    skipped: cache samples not evaluated (missing or invalid plans, `skip_invalid` only);
+    skipped_reasons: "field: kind" -> number of skipped cache samples (each counted once, by
+    its first problem); ignored_records: records whose token the cache does not hold;
+    problems: everything found; has_refined: the records carry refined plans.
+    """
+
+    indices: tuple[int, ...]
+    records: tuple[PlanRecord, ...]
+    skipped: int
+    skipped_reasons: dict[str, int]
+    ignored_records: int
+    problems: tuple[Problem, ...]
+    has_refined: bool
+
+
+def _array_problems(token: str, name: str, value: Any, shape: tuple[int, ...]) -> list[Problem]:
+    arr = np.asarray(value)
+    if arr.dtype == object or arr.dtype.kind not in "iuf":
+        return [Problem(token, name, "not a numeric array", "shape")]
+    if arr.shape != shape:
+        return [Problem(token, name, f"expected shape {shape}, got {arr.shape}", "shape")]
+    if not np.isfinite(arr).all():
+        bad = np.argwhere(~np.isfinite(arr))[0].tolist()
+        return [Problem(token, name, f"non-finite value at index {bad}", "non_finite")]
+    return []
+
+
+def _forecast_problems(token: str, f: AgentForecasts, steps: int) -> list[Problem]:
+    a = np.asarray(f.modes_xy).shape[0] if np.asarray(f.modes_xy).ndim == 4 else 0
+    m = np.asarray(f.modes_xy).shape[1] if a else 0
+    want = {
+        "center_m": (a, 3), "size_wlh_m": (a, 3), "yaw_rad": (a,), "label": (a,),
+        "modes_xy": (a, m, steps, 2), "scores": (a, m),
+    }  # fmt: skip
+    out: list[Problem] = []
+    for name, shape in want.items():
+        out += _array_problems(token, f"agent_forecasts.{name}", getattr(f, name), shape)
+    return out
+
+
+def record_problems(
+    record: PlanRecord, steps: int, cache_command: Command | None, refined_expected: bool
+) -> list[Problem]:
+    """Everything wrong with one record: shapes (T = `steps`), non-finite values, a command
+    other than `cache_command` (when given: the plans claim the GT command), a refined plan
+    missing where other records have one."""
+    t = record.sample_token
+    out = _array_problems(t, "ego_plan", record.ego_plan, (steps, 2))
+    if record.ego_plans_per_command is not None:
+        shape = (len(Command), steps, 2)
+        out += _array_problems(t, "ego_plans_per_command", record.ego_plans_per_command, shape)
+    if record.ego_plan_refined is not None:
+        out += _array_problems(t, "ego_plan_refined", record.ego_plan_refined, (steps, 2))
+    elif refined_expected:
+        out.append(Problem(t, "ego_plan_refined", "missing (other records have one)", "missing"))
+    if record.agent_forecasts is not None:
+        out += _forecast_problems(t, record.agent_forecasts, steps)
+    if cache_command is not None and record.command != cache_command:
+        reason = f"{record.command.name} but the GT command is {cache_command.name}"
+        out.append(Problem(t, "command", reason, "command"))
+    return out
+
+
+def _summary(problems: Sequence[Problem], examples: int = 6) -> str:
+    """Counts per "field: kind" and the first problem of each kind (then more, up to
+    `examples` in all), so a message about one bad sample is not drowned by another kind."""
+    counts: dict[str, int] = {}
+    first: dict[str, Problem] = {}
+    for p in problems:
+        key = f"{p.field}: {p.kind}"
+        counts[key] = counts.get(key, 0) + 1
+        first.setdefault(key, p)
+    shown = list(first.values())[:examples]
+    shown += [p for p in problems if p not in shown][: max(examples - len(shown), 0)]
+    kinds = ", ".join(f"{k} x{n}" for k, n in counts.items())
+    more = f" (and {len(problems) - len(shown)} more)" if len(problems) > len(shown) else ""
+    return (
+        f"{len(problems)} problems in the plans ({kinds}): "
+        f"{'; '.join(str(p) for p in shown)}{more}; pass --skip-invalid to drop and count "
+        f"those samples"
+    )
+
+
+def validate_plans(
+    header: PlansHeader, records: Sequence[PlanRecord], cache: Cache, skip_invalid: bool = False
+) -> ValidationReport:
+    """Check plans against `cache`: one valid record per cache sample, from this dataset.
+
+    Always raises PlansError for a fingerprint of another dataset. For missing samples,
+    unknown or duplicate tokens, wrong shapes, NaN/inf, or a non-GT command under
+    `command_source: gt`, raises PlansError naming the sample tokens and fields, unless
+    `skip_invalid`: then those samples are dropped and counted in the report.
+    """
+    mine = dataset_fingerprint(cache.manifest)
+    if header.dataset != mine:
+        raise PlansError(
+            f"field 'dataset': the plans were made for {header.dataset}, the cache is {mine}",
+            [Problem("*", "dataset", "fingerprint mismatch", "dataset")],
+        )
+    steps = cache.convert_config.future_steps
+    gt_command = header.flags.command_source == "gt"
+    refined_expected = any(r.ego_plan_refined is not None for r in records)
+    counts: dict[str, int] = {}
+    for r in records:
+        counts[r.sample_token] = counts.get(r.sample_token, 0) + 1
+    problems: list[Problem] = []
+    first_problem: dict[int, Problem] = {}
+    good: dict[int, PlanRecord] = {}
+    ignored = 0
+    for r in records:
+        token = r.sample_token
+        if token not in cache:
+            problems.append(Problem(token, "sample_token", "not a sample of the cache", "unknown"))
+            ignored += 1
+            continue
+        i = cache.index_of(token)
+        if counts[token] > 1:
+            if i not in first_problem:
+                p = Problem(token, "sample_token", f"appears {counts[token]} times", "duplicate")
+                problems.append(p)
+                first_problem[i] = p
+            continue
+        cmd = Command(int(cache.command[i])) if gt_command else None
+        found = record_problems(r, steps, cmd, refined_expected)
+        if found:
+            problems += found
+            first_problem[i] = found[0]
+        else:
+            good[i] = r
+    for i, token in enumerate(cache.tokens):
+        if token not in counts:
+            p = Problem(token, "sample_token", "in the cache but not in the plans", "missing")
+            problems.append(p)
+            first_problem[i] = p
+    if problems and not skip_invalid:
+        raise PlansError(_summary(problems), problems)
+    reasons: dict[str, int] = {}
+    for p in first_problem.values():
+        key = f"{p.field}: {p.kind}"
+        reasons[key] = reasons.get(key, 0) + 1
+    indices = tuple(sorted(good))
+    return ValidationReport(
+        indices=indices,
+        records=tuple(good[i] for i in indices),
+        skipped=len(first_problem),
+        skipped_reasons=dict(sorted(reasons.items())),
+        ignored_records=ignored,
+        problems=tuple(problems),
+        has_refined=refined_expected,
+    )
