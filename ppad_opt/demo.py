@@ -1,8 +1,11 @@
 """`ppad demo` / `make demo`: the end-to-end job on the embedded demo world.
 
 At this stage of the project: generate the seeded demo world (a nuScenes v1.0-trainval
-dataroot), convert its train and val splits with the devkit, and summarise both caches. Each
-stage is skipped when its output exists (resumable), unless `overwrite`.
+dataroot), convert its train and val splits with the devkit, summarise both caches, train the
+ego-MLP shortcut baseline on the train split, plan the val split with it and with the `gt`,
+`constant-velocity` and `go-straight` baselines, and evaluate all four in one table (every
+convention and detector, GT floor). The world, caches and the ego-MLP checkpoint are reused
+when they exist (resumable), unless `overwrite`; plans and evaluation are recomputed (seconds).
 """
 
 import json
@@ -52,4 +55,42 @@ def run_demo(out: Path, seed: int = 0, overwrite: bool = False) -> int:
         print(format_summary(summary, title=f"demo {split} ({cache_dir})"))
     atomic_write_json(out / "summary.json", summaries, indent=2)
     print(f"summary written to {out / 'summary.json'}")
+    _baselines(out, retrain=new_world or overwrite)
     return 0
+
+
+EGO_MLP_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "train" / "ego_mlp.yaml"
+
+
+def _baselines(out: Path, retrain: bool) -> None:
+    """Train the ego-MLP (if needed), plan val with every baseline, evaluate side by side."""
+    import shutil
+
+    from learned.train_config import TrainConfig
+    from learned.trainer import train
+    from ppad_opt.config import apply_overrides, load_config
+    from ppad_opt.eval_report import compare_tables
+    from ppad_opt.evaluate import evaluate
+    from ppad_opt.metrics.metrics_config import MetricsConfig
+    from ppad_opt.pipeline import plan
+    from ppad_opt.planners import BASELINES, make_planner
+
+    run_dir = out / "ego_mlp"
+    if retrain or not (run_dir / "checkpoints" / "latest").exists():
+        shutil.rmtree(run_dir, ignore_errors=True)
+        cfg = apply_overrides(
+            load_config(EGO_MLP_CONFIG, TrainConfig),
+            [f"data.train_cache={out / 'cache' / 'train'}",
+             f"data.val_cache={out / 'cache' / 'val'}", f"output_dir={run_dir}"],
+        )  # fmt: skip
+        result = train(cfg)
+        print(f"ego-mlp: trained {result.step} steps in {result.wall_s:.1f} s -> {run_dir}")
+    val = open_cache(out / "cache" / "val")
+    planners = {name: make_planner(name=name) for name in BASELINES}
+    planners["ego-mlp"] = make_planner(checkpoint=run_dir)
+    results = {}
+    for name, planner in planners.items():
+        plans = plan(val, planner, out / "plans" / f"{name}.jsonl", progress=False)
+        results[name] = evaluate(val, plans, out / "eval" / name, MetricsConfig(), progress=False)
+    print(compare_tables(results))
+    print(f"plans: {out / 'plans'}; metrics.json and per_sample.csv per planner: {out / 'eval'}")

@@ -65,3 +65,33 @@ def test_convert_of_a_wrong_version_lists_the_versions_present(
 def test_argparse_rejects_bad_usage(argv: list[str]):
     with pytest.raises(SystemExit):
         main(argv)
+
+
+def test_train_plan_eval_through_the_cli(tiny_world: Path, tmp_path: Path, capsys):
+    """`ppad train` (ego-MLP, tiny) -> `ppad plan --checkpoint` -> `ppad eval`, with baselines."""
+    caches = {}
+    for split in ("train", "val"):
+        caches[split] = tmp_path / split
+        assert main(["convert", "--dataroot", str(tiny_world), "--version", "v1.0-mini",
+                     "--out", str(caches[split]), "--split", split]) == 0  # fmt: skip
+    run = tmp_path / "run"
+    assert main(["train", "--config", "configs/train/ego_mlp_tiny.yaml",
+                 f"data.train_cache={caches['train']}", f"data.val_cache={caches['val']}",
+                 f"output_dir={run}"]) == 0  # fmt: skip
+    plans = [tmp_path / "mlp.jsonl", tmp_path / "cv.jsonl"]
+    assert main(["plan", "--data", str(caches["val"]), "--checkpoint", str(run),
+                 "--out", str(plans[0])]) == 0  # fmt: skip
+    assert main(["plan", "--data", str(caches["val"]), "--planner", "constant-velocity",
+                 "--out", str(plans[1])]) == 0  # fmt: skip
+    capsys.readouterr()
+    out = tmp_path / "eval"
+    assert main(["eval", "--data", str(caches["val"]), "--plans", *map(str, plans),
+                 "--out", str(out)]) == 0  # fmt: skip
+    table = capsys.readouterr().out
+    assert "mlp" in table and "cv" in table and "GT floor" in table
+    assert (out / "mlp" / "metrics.json").exists() and (out / "cv" / "per_sample.csv").exists()
+
+
+def test_plan_needs_exactly_one_planner(tiny_world: Path, tmp_path: Path, capsys):
+    assert main(["plan", "--data", str(tmp_path), "--out", str(tmp_path / "p.jsonl")]) == 2
+    assert "exactly one of --planner" in capsys.readouterr().err

@@ -27,7 +27,22 @@ def test_demo_world_has_turns_and_interactions_that_matter(tmp_path: Path, capsy
                 + val["straight_collision_rate"] * val["fut_valid"]) / valid  # fmt: skip
     assert expert <= 0.005
     assert straight >= 0.02 and straight >= 4 * max(expert, 0.005)
-    # a second run finds everything in place and reproduces the same summary
+    # the baseline table on the val split: GT floor 0 here, the constant-velocity plan
+    # (ego status only) collides with ground-truth agents, the ego-MLP beats it on L2
+    assert "collision, box" in printed and "GT floor" in printed and "ego-mlp" in printed
+    ev = {
+        name: json.loads((tmp_path / "eval" / name / "metrics.json").read_text())
+        for name in ("gt", "constant-velocity", "go-straight", "ego-mlp")
+    }
+    stp3 = {name: m["convention"]["stp3"]["raw"] for name, m in ev.items()}
+    assert stp3["gt"]["l2"]["avg"] == 0.0
+    for detector in ("collision_grid", "collision_box"):
+        assert stp3["gt"][detector]["avg"] == 0.0
+        assert stp3["constant-velocity"][detector]["avg"] > 0.002  # > 0.2 %: several samples
+    assert stp3["ego-mlp"]["l2"]["avg"] < stp3["constant-velocity"]["l2"]["avg"]
+    # a second run finds everything in place and reproduces the same summary and metrics
     assert run_demo(tmp_path, seed=0) == 0
     assert "up to date" in capsys.readouterr().out
     assert json.loads((tmp_path / "summary.json").read_text()) == summary
+    again = json.loads((tmp_path / "eval" / "ego-mlp" / "metrics.json").read_text())
+    assert again == ev["ego-mlp"]
