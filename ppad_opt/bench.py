@@ -1,5 +1,7 @@
 """`ppad bench ...`: benchmarks that print measured rates next to their targets.
 
+`ppad bench refine`: the refine layer against bare OSQP, qpsolvers and ipopt (refine/bench.py).
+
 Timings are wall-clock on this process with OpenCV limited to one thread, so "one core"
 targets are measured as such; machines are noisy, so compare numbers from one run.
 """
@@ -8,10 +10,14 @@ import argparse
 import shutil
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 
 from ppad_opt.atomic import atomic_write_json
+
+if TYPE_CHECKING:
+    from refine.bench import RefineBenchResult
 
 WORLD_TARGET_SAMPLES_PER_S = 5.0  # issue: demo-size world, 6 cameras, one core
 CONVERT_TARGET_SAMPLES_PER_S = 50.0  # issue: conversion without decoding images
@@ -98,9 +104,46 @@ def bench_eval_all(out: Path, data: Path | None, samples: int) -> dict[str, floa
     }
 
 
+REFINE_BENCH_SAMPLES = 300  # issue 4: the refine bench's default sample count
+REFINE_BENCH_NLP_SAMPLES = 10  # the bicycle NLP is ~100x slower: only the first few samples
+
+
+def bench_refine_all(
+    out: Path, data: Path | None, samples: int, cpu: int | None, nlp_samples: int
+) -> "RefineBenchResult":
+    """`refine.bench.run_refine_bench` on `samples` noisy-plan inputs made from the records
+    of `data` (default: the bench preset's val cache, built once under out/; records cycle
+    with new noise), pinned to core `cpu`; writes bench_refine.json + bench_refine_samples.csv
+    into out/."""
+    from ppad_opt.data.cache import open_cache
+    from refine.bench import bench_inputs, run_refine_bench
+    from refine.config import RefineConfig
+
+    cache = open_cache(data if data is not None else bench_cache(out))
+    records = [cache.record(i) for i in range(len(cache))]
+    inputs = bench_inputs(records, samples)
+    return run_refine_bench(
+        inputs, RefineConfig(), nlp_samples=nlp_samples, cpu=cpu, progress=True, out_dir=out
+    )
+
+
 def run_bench(what: str, out: Path, args: argparse.Namespace) -> int:
+    samples = getattr(args, "samples", None)
+    if what == "refine":
+        from refine.bench import format_refine_bench
+
+        refined = bench_refine_all(
+            out,
+            getattr(args, "data", None),
+            REFINE_BENCH_SAMPLES if samples is None else samples,
+            getattr(args, "cpu", None),
+            getattr(args, "nlp_samples", REFINE_BENCH_NLP_SAMPLES),
+        )
+        print(format_refine_bench(refined))
+        print(f"results: {out / 'bench_refine.json'}, {out / 'bench_refine_samples.csv'}")
+        return 0
     if what == "eval":
-        res = bench_eval_all(out, args.data, args.samples)
+        res = bench_eval_all(out, args.data, EVAL_TARGET_SAMPLES if samples is None else samples)
         target = EVAL_TARGET_SECONDS * res["samples"] / EVAL_TARGET_SAMPLES
         print(f"ppad bench eval: {int(res['samples'])} samples ({int(res['distinct_records'])} "
               "distinct bench-preset records repeated), detectors grid, grid_uniad, box + curb, "

@@ -99,6 +99,25 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_refine(args: argparse.Namespace) -> int:
+    from ppad_opt.data.cache import open_cache
+    from ppad_opt.refine_pipeline import refine_plans
+    from refine.config import RefineConfig
+
+    cfg = load_config(args.config, RefineConfig) if args.config else RefineConfig()
+    cfg = apply_overrides(cfg, args.overrides)
+    cache = open_cache(args.data)
+    s = refine_plans(cache, args.plans, args.out, cfg, args.obstacles, args.workers)
+    statuses = ", ".join(f"{k} {v}" for k, v in sorted(s.status_counts.items()))
+    print(
+        f"refined {s.samples} plans in {s.wall_s:.1f} s ({args.workers} process(es)): "
+        f"median {s.median_ms:.2f} ms, p95 {s.p95_ms:.2f} ms per sample; fallback "
+        f"{100 * s.fallback_rate:.1f}%; status: {statuses}"
+    )
+    print(f"wrote {s.plans_path} and {s.report_path}")
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from ppad_opt.demo import run_demo
 
@@ -162,6 +181,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("overrides", nargs="*", metavar="key=value")
     p.set_defaults(func=cmd_eval)
 
+    p = sub.add_parser("refine", help="refine the plans of a plans file with the OSQP layer")
+    p.add_argument("--plans", required=True, help="plans file to refine")
+    p.add_argument("--data", required=True, help="the cache the plans were made on")
+    p.add_argument("--out", required=True, help="plans file to write (+ <out>.refine.csv)")
+    p.add_argument(
+        "--obstacles",
+        choices=["predicted", "gt"],
+        default="predicted",
+        help="the plans' agent forecasts, or ground-truth futures (testing)",
+    )
+    p.add_argument("--workers", type=int, default=1, help="processes (2 for large files)")
+    p.add_argument("--config", help="a RefineConfig YAML (default: configs/refine.yaml)")
+    p.add_argument("overrides", nargs="*", metavar="key=value")
+    p.set_defaults(func=cmd_refine)
+
     p = sub.add_parser("demo", help="the end-to-end demo on the embedded demo world")
     p.add_argument("--out", default="out/demo")
     p.add_argument("--seed", type=int, default=0)
@@ -169,11 +203,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("bench", help="benchmarks, printed as ratios against named baselines")
-    p.add_argument("what", choices=["data", "eval"])
+    p.add_argument("what", choices=["data", "eval", "refine"])
     p.add_argument("--out", default="out/bench")
     p.add_argument("--scenes", type=int, default=2, help="data: demo-size scenes to generate")
-    p.add_argument("--data", type=Path, help="eval: a cache (default: the bench preset's val)")
-    p.add_argument("--samples", type=int, default=6019, help="eval: records to score")
+    p.add_argument("--data", type=Path, help="eval/refine: a cache (default: bench preset's val)")
+    p.add_argument("--samples", type=int, help="eval: records to score (6019); refine: plans (300)")
+    p.add_argument("--cpu", type=int, help="refine: pin the process to this core")
+    p.add_argument("--nlp-samples", type=int, default=10, help="refine: bicycle NLP on the first N")
     p.set_defaults(func=cmd_bench)
     return parser
 

@@ -21,6 +21,7 @@ All positions are in the planning frame (LiDAR_TOP at t0: x right, y forward) [m
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -127,6 +128,26 @@ def _held_heading(velocity: np.ndarray, speed: np.ndarray) -> np.ndarray:
     return np.where(last >= 0, raw[np.maximum(last, 0)], np.pi / 2)
 
 
+@functools.lru_cache(maxsize=16)
+def _spline_operator(n: int, dt_s: float, knot_dt_s: float) -> tuple[np.ndarray, ...]:
+    """Four (K, T + 1) maps from (v0, p_1..p_T) to position, velocity, acceleration and jerk
+    at the knots: the clamped / not-a-knot spline of `densify` applied once to unit data (it
+    is linear in its data), so densifying is four small matrix products."""
+    t_way = dt_s * np.arange(n + 1)
+    k = round(n * dt_s / knot_dt_s) + 1
+    t = np.linspace(0.0, n * dt_s, k)
+    eye = np.eye(n + 1)
+    pts = np.vstack([np.zeros((1, n + 1)), eye[1:]])  # column j >= 1: p_j = 1, the rest 0
+    end_bc = "not-a-knot" if n >= 3 else (2, np.zeros(n + 1))  # not-a-knot needs 4 points
+    spline = CubicSpline(t_way, pts, axis=0, bc_type=((1, eye[0]), end_bc))
+    # the third derivative is piecewise constant; at a breakpoint take the interval that
+    # starts there, and the last interval's value at the end point.
+    ops = (spline(t), spline(t, 1), spline(t, 2), spline(np.minimum(t + 1e-9, t[-1] - 1e-9), 3))
+    for o in ops:
+        o.setflags(write=False)
+    return ops
+
+
 def densify(
     plan_xy: np.ndarray, v0_xy: np.ndarray, dt_s: float = 0.5, knot_dt_s: float = 0.1
 ) -> DenseTrajectory:
@@ -148,16 +169,10 @@ def densify(
     if not (dt_s > 0 and knot_dt_s > 0):
         raise ValueError(f"densify: dt_s and knot_dt_s must be > 0, got {dt_s}, {knot_dt_s}")
     n = plan.shape[0]
-    t_way = dt_s * np.arange(n + 1)
-    pts = np.vstack([np.zeros((1, 2)), plan])
-    end_bc = "not-a-knot" if n >= 3 else (2, np.zeros(2))  # not-a-knot needs 4 points
-    spline = CubicSpline(t_way, pts, axis=0, bc_type=((1, v0), end_bc))
     k = round(n * dt_s / knot_dt_s) + 1
     t = np.linspace(0.0, n * dt_s, k)
-    xy, vel, acc = spline(t), spline(t, 1), spline(t, 2)
-    # x''' is piecewise constant; at a breakpoint take the interval that starts there, and
-    # the last interval's value at the end point.
-    jerk = spline(np.minimum(t + 1e-9, t[-1] - 1e-9), 3)
+    data = np.vstack([v0[None], plan])  # (T + 1, 2): the spline is linear in (v0, plan)
+    xy, vel, acc, jerk = (op @ data for op in _spline_operator(n, float(dt_s), float(knot_dt_s)))
     speed = np.hypot(vel[:, 0], vel[:, 1])
     heading = _held_heading(vel, speed)
     t_hat = np.stack([np.cos(heading), np.sin(heading)], axis=-1)

@@ -1,0 +1,47 @@
+# RefineConfig (refine/config.py): every limit, weight and solver setting of the refine layer,
+# units in brackets. Planning frame: LiDAR_TOP at t0, x right, y forward [m]. Unknown keys are
+# errors. Evidence behind the defaults: shared/research/refinement.md §1, §4, §5.
+plan_dt_s: 0.5 # [s] spacing of the learned waypoints (nuScenes 2 Hz keyframes)
+knot_dt_s: 0.1 # [s] QP knot spacing (research §1; the metrics' densification)
+horizon_s: 3.0 # [s] planning horizon (6 waypoints x 0.5 s)
+limits: # hard kinematic limits, the same KinematicLimits the metrics check
+  max_speed_mps: 16.7 # [m/s] 60 km/h: a 50 km/h urban limit plus margin (ours)
+  max_accel_mps2: 2.4 # [m/s^2] nuPlan max_lon_accel
+  max_decel_mps2: 4.05 # [m/s^2] nuPlan min_lon_accel = -4.05
+  max_lat_accel_mps2: 4.89 # [m/s^2] nuPlan max_abs_lat_accel
+  max_jerk_mps3: 8.37 # [m/s^3] |jerk vector|, nuPlan max_abs_mag_jerk
+  max_curvature_per_m: 0.2 # [1/m] 5 m turning radius ~ tan(30 deg) / 2.588 m (Zoe)
+  max_yaw_rate_rps: 0.95 # [rad/s] nuPlan max_abs_yaw_rate
+lat_accel_floor_mps2: 0.05 # [m/s^2] lateral row bound floor: kappa_max (0.5 m/s)^2
+max_heading_deviation_rad: 0.35 # [rad] velocity cone about the linearisation heading per pass (20 deg; SCP passes move the heading further)
+row_margin: 0.03 # [-] kinematic rows tightened by this fraction of each limit: they are linearised along a heading, and the re-check uses the result's own heading
+w_track_lon: 1.0 # [1/m^2] longitudinal (tangent) tracking error of the learned plan
+w_track_lat: 4.0 # [1/m^2] lateral (normal) tracking error, > lon: drift costs more
+w_jerk: 0.02 # [s^6/m^2] |jerk|^2 per interval
+w_accel: 0.05 # [s^4/m^2] |accel - the learned plan's accel|^2 per knot
+w_slack: 100.0 # [1/m^2] quadratic slack penalty (w (s^2 + s), research §1)
+w_slack_linear: 300.0 # [1/m] linear slack penalty: exact while it exceeds the rows' multipliers (about 200 for a hard stop), so a slack is used only when unavoidable
+w_initial_jerk_slack: 1000.0 # [s^6/m^2] softened first jerk row: used only when the measured a0 makes the first interval infeasible (noisy or past a limit)
+agent_score_threshold: 0.1 # [-] modes with a lower score get no rows
+max_agents: 10 # [-] agents considered (nearest to the plan first)
+max_modes: 6 # [-] modes per agent considered (highest score first)
+collision_slots: 10 # [-] (agent, mode) row blocks in the QP (fixed sparsity)
+activation_radius_m: 10.0 # [m] a row is active when the agent is this close
+ego_length_m: 4.084 # [m] ego footprint (VAD metric_stp3.py / ST-P3)
+ego_width_m: 1.85 # [m] ego footprint (VAD metric_stp3.py / ST-P3)
+ego_center_ahead_m: 0.5 # [m] footprint centre ahead of the LiDAR origin (VAD)
+collision_margin_m: 0.3 # [m] clearance added to each collision half-plane (ours)
+swerve_max_m: 1.0 # [m] largest push per knot to pass an agent on another side (ours)
+boundary_margin_m: 0.2 # [m] clearance of the footprint from a boundary (ours)
+boundary_activation_m: 3.0 # [m] a boundary row is active this close (ours)
+scp_passes: 3 # [-] 1..3 QP solves, re-linearised around the last solution; stops at the first answer that passes the checks (most samples need one)
+scp_speed_factor: 0.7 # [-] passes >= 2 bound lateral rows at this fraction of min(previous answer's, learned plan's) speed: curvature = a_lat / v^2 if it brakes further
+trust_region_m: 2.0 # [m] |p_k - p_lin_k| per axis on passes after the first
+backend: osqp # "osqp" (persistent OSQP, the fast path) | "qpsolvers" | "nlp"
+qp_solver: osqp # qpsolvers backend: any name in qpsolvers.available_solvers
+eps_abs: 1.0e-04 # [-] OSQP absolute tolerance
+eps_rel: 1.0e-04 # [-] OSQP relative tolerance
+polishing: true # OSQP solution polishing
+max_iter: 4000 # [-] OSQP iteration cap per pass
+time_limit_s: 0.05 # [s] OSQP time limit per pass (0 = none)
+accept_tolerance: 1.0e-03 # [row units] hard-row violation allowed on accepted results

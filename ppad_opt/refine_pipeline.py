@@ -1,0 +1,263 @@
+"""`ppad refine`: refine the plans of a plans file with the OSQP layer and write them back.
+
+This is where the core composes the two engines' worlds: a `PlanRecord` (from any planner)
+plus its cache `SampleRecord` become a `refine.RefineInput`; the `RefineResult` goes back
+into the plans file as `ego_plan_refined` + `refine_status`, and every number of the solve
+into a per-sample CSV next to it. Obstacles are the plans file's own agent forecasts
+(`predicted`, what a planner would see) or the ground-truth agent futures (`gt`, for
+testing); road boundaries come from the cache's map vectors.
+"""
+
+import csv
+import io
+import itertools
+import time
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from tqdm import tqdm
+
+from ppad_opt.atomic import atomic_write_text
+from ppad_opt.data.cache import Cache
+from ppad_opt.plans import PlanRecord, read_plans, write_plans
+from ppad_opt.plans_validation import validate_plans
+from ppad_opt.types import MapClass, SampleRecord
+from refine.agents import agent_knots
+from refine.config import RefineConfig
+from refine.exact_report import ExactCollisions, exact_collisions
+from refine.factory import make_refiner
+from refine.inputs import RefineInput
+from refine.reference import held_heading, tracking_reference
+from refine.result import RefineResult
+from refine.solver import Refiner
+
+Obstacles = Literal["predicted", "gt"]
+
+
+@dataclass(frozen=True)
+class RefineRunSummary:
+    """What `refine_plans` did: sample count, status counts, fallback rate, per-sample times."""
+
+    samples: int
+    status_counts: dict[str, int]
+    fallbacks: int
+    median_ms: float
+    p95_ms: float
+    wall_s: float
+    plans_path: Path
+    report_path: Path
+
+    @property
+    def fallback_rate(self) -> float:
+        return self.fallbacks / max(self.samples, 1)
+
+
+def _heading(xy: np.ndarray, first: np.ndarray) -> np.ndarray:
+    """(..., T) headings of the segments of xy (..., T, 2), starting from `first` (...,),
+    held where a segment is shorter than 0.2 m."""
+    out = np.empty(xy.shape[:-1])
+    prev_yaw = np.asarray(first, dtype=float)
+    prev_xy = xy[..., 0, :]
+    out[..., 0] = prev_yaw
+    for k in range(1, xy.shape[-2]):
+        d = xy[..., k, :] - prev_xy
+        moving = np.hypot(d[..., 0], d[..., 1]) > 0.2
+        prev_yaw = np.where(moving, np.arctan2(d[..., 1], d[..., 0]), prev_yaw)
+        prev_xy = np.where(moving[..., None], xy[..., k, :], prev_xy)
+        out[..., k] = prev_yaw
+    return out
+
+
+def refine_input(record: SampleRecord, plan: PlanRecord, obstacles: Obstacles) -> RefineInput:
+    """The refinement problem of one sample (planning frame, metres)."""
+    state = record.ego_state
+    boundaries = record.map_vectors.points_m[record.map_vectors.label == MapClass.BOUNDARY]
+    common = {
+        "plan_xy": plan.ego_plan,
+        "ego_velocity_mps": state.velocity_mps,
+        "ego_accel_mps2": state.accel_mps2,
+        "boundaries_xy": boundaries.reshape(-1, boundaries.shape[1] if len(boundaries) else 2, 2),
+        "sample_token": record.sample_token,
+    }
+    if obstacles == "gt":
+        agents, futures = record.agents, record.agent_futures
+        xy = np.where(futures.valid[..., None], futures.xy, np.nan)
+        return RefineInput(
+            agent_xy=xy[:, None],
+            agent_yaw_rad=np.where(futures.valid, futures.yaw_rad, np.nan)[:, None],
+            agent_size_lw_m=agents.size_wlh_m[:, [1, 0]],
+            agent_scores=np.ones((len(agents), 1)),
+            agent_current_xy=agents.center_m[:, :2],
+            agent_current_yaw_rad=agents.yaw_rad,
+            **common,
+        )
+    fc = plan.agent_forecasts
+    if fc is None or len(fc.center_m) == 0:
+        return RefineInput(**common)
+    a, m = fc.modes_xy.shape[:2]
+    start = np.broadcast_to(fc.center_m[:, None, None, :2], (a, m, 1, 2))
+    path = np.concatenate([start, fc.modes_xy], axis=2)
+    yaw = _heading(path, np.repeat(fc.yaw_rad[:, None], m, 1))
+    return RefineInput(
+        agent_xy=fc.modes_xy,
+        agent_yaw_rad=yaw[..., 1:],
+        agent_size_lw_m=fc.size_wlh_m[:, [1, 0]],
+        agent_scores=fc.scores,
+        agent_current_xy=fc.center_m[:, :2],
+        agent_current_yaw_rad=fc.yaw_rad,
+        **common,
+    )
+
+
+REPORT_FIELDS = (
+    "sample_token", "found", "status", "fallback_reason", "scp_passes", "iterations",
+    "build_ms", "solve_ms", "objective", "slack_used_m", "max_hard_row_violation",
+    "kinematic_violation_before", "kinematic_violation_after", "collision_knots_before",
+    "collision_knots_after", "boundary_knots_before", "boundary_knots_after",
+    "fcl_hit_knots_before", "fcl_hit_knots_after", "fcl_swept_intervals_before",
+    "fcl_swept_intervals_after", "fcl_min_distance_m_before", "fcl_min_distance_m_after",
+    "l2_shift_m",
+)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class RefinedSample:
+    """One sample's outcome: the `RefineResult` (without its QP matrices) and the python-fcl
+    checks of the learned plan (`before`) and of what was returned (`after`; None: not finite)."""
+
+    result: RefineResult
+    fcl_before: ExactCollisions | None
+    fcl_after: ExactCollisions | None
+
+
+def _fcl_fields(prefix: str, e: ExactCollisions | None) -> dict[str, object]:
+    nan = float("nan")
+    return {
+        f"fcl_hit_knots_{prefix}": -1 if e is None else e.hit_knots,
+        f"fcl_swept_intervals_{prefix}": -1 if e is None else e.swept_intervals,
+        f"fcl_min_distance_m_{prefix}": nan if e is None else round(e.min_distance_m, 4),
+    }
+
+
+def _report_row(token: str, s: RefinedSample, plan: np.ndarray) -> dict[str, object]:
+    r = s.result
+    kin_b, kin_a = r.violations_before.kinematics, r.violations_after.kinematics
+    shift = float(np.linalg.norm(r.plan_xy - plan, axis=-1).mean())
+    return {
+        "sample_token": token,
+        "found": int(r.found),
+        "status": r.status,
+        "fallback_reason": r.fallback_reason or "",
+        "scp_passes": r.scp_passes,
+        "iterations": r.iterations,
+        "build_ms": round(1e3 * r.build_time_s, 4),
+        "solve_ms": round(1e3 * r.solve_time_s, 4),
+        "objective": r.objective,
+        "slack_used_m": r.slack_used,
+        "max_hard_row_violation": r.max_hard_row_violation,
+        "kinematic_violation_before": int(bool(kin_b and kin_b.any_violation)),
+        "kinematic_violation_after": int(bool(kin_a and kin_a.any_violation)),
+        "collision_knots_before": r.violations_before.collision_knots,
+        "collision_knots_after": r.violations_after.collision_knots,
+        "boundary_knots_before": r.violations_before.boundary_knots,
+        "boundary_knots_after": r.violations_after.boundary_knots,
+        **_fcl_fields("before", s.fcl_before),
+        **_fcl_fields("after", s.fcl_after),
+        "l2_shift_m": round(shift, 6),
+    }
+
+
+def _status(r: RefineResult) -> str:
+    """The plans file's `refine_status`: OSQP's status, or `fallback: <reason>`."""
+    return r.status if r.found else f"fallback: {r.fallback_reason}"
+
+
+def _refine_one(refiner: Refiner, inp: RefineInput) -> RefinedSample:
+    """Refine `inp`, then check the learned and the returned trajectory with python-fcl."""
+    cfg = refiner.cfg
+    res = refiner.refine(inp)
+    agents = agent_knots(inp, cfg)
+    before = None
+    if inp.is_finite():
+        ref = tracking_reference(inp, cfg)
+        before = exact_collisions(ref.xy, ref.heading, agents, cfg)
+    after = before
+    if res.found:
+        heading = held_heading(res.velocity_mps, np.full(res.t_s.shape, np.pi / 2))
+        after = exact_collisions(res.xy, heading, agents, cfg)
+    return RefinedSample(replace(res, problem=None), before, after)
+
+
+def _refine_chunk(args: tuple[list[RefineInput], RefineConfig]) -> list[RefinedSample]:
+    """One worker's share, with its own persistent solver (warm starts within the chunk)."""
+    inputs, cfg = args
+    refiner = make_refiner(cfg)
+    return [_refine_one(refiner, inp) for inp in inputs]
+
+
+def refine_all(
+    inputs: Sequence[RefineInput], cfg: RefineConfig, workers: int = 1, progress: bool = True
+) -> list[RefinedSample]:
+    """Refine every input, in order; `workers` > 1 splits them into contiguous chunks solved
+    by that many processes (spawned; each keeps its own warm-started solver)."""
+    if workers <= 1:
+        refiner = make_refiner(cfg)
+        it = tqdm(inputs, desc="refine", unit="sample", disable=not progress)
+        return [_refine_one(refiner, inp) for inp in it]
+    import multiprocessing as mp
+
+    bounds = np.linspace(0, len(inputs), workers + 1).astype(int)
+    chunks = [(list(inputs[a:b]), cfg) for a, b in itertools.pairwise(bounds)]
+    with mp.get_context("spawn").Pool(workers) as pool:
+        parts = pool.map(_refine_chunk, chunks)
+    return [r for part in parts for r in part]
+
+
+def refine_plans(
+    cache: Cache,
+    plans_in: str | Path,
+    out: str | Path,
+    cfg: RefineConfig,
+    obstacles: Obstacles = "predicted",
+    workers: int = 1,
+    progress: bool = True,
+) -> RefineRunSummary:
+    """Refine every plan of `plans_in` (validated against `cache`) and write `out` (the same
+    plans with `ego_plan_refined` and `refine_status`) plus `<out>.refine.csv`."""
+    header, records = read_plans(plans_in)
+    validate_plans(header, records, cache)
+    by_token = {r.sample_token: r for r in records}
+    tokens = list(cache.tokens)
+    inputs = [refine_input(cache.record(i), by_token[t], obstacles) for i, t in enumerate(tokens)]
+    t0 = time.perf_counter()
+    samples = refine_all(inputs, cfg, workers=workers, progress=progress)
+    wall = time.perf_counter() - t0
+    results = [s.result for s in samples]
+    refined = [
+        replace(by_token[t], ego_plan_refined=r.plan_xy, refine_status=_status(r))
+        for t, r in zip(tokens, results, strict=True)
+    ]
+    out = Path(out)
+    write_plans(out, header, refined)
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=REPORT_FIELDS)
+    writer.writeheader()
+    for t, smp in zip(tokens, samples, strict=True):
+        writer.writerow(_report_row(t, smp, by_token[t].ego_plan))
+    report = out.with_suffix(".refine.csv")
+    atomic_write_text(report, buf.getvalue())
+    ms = np.array([1e3 * r.total_time_s for r in results]) if results else np.zeros(1)
+    return RefineRunSummary(
+        samples=len(results),
+        status_counts=dict(Counter(r.status for r in results)),
+        fallbacks=sum(not r.found for r in results),
+        median_ms=float(np.median(ms)),
+        p95_ms=float(np.percentile(ms, 95)),
+        wall_s=wall,
+        plans_path=out,
+        report_path=report,
+    )

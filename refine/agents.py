@@ -1,0 +1,112 @@
+"""Predicted agent boxes at the QP knots, and which (agent, mode) pairs get collision rows.
+
+Planning frame (x right, y forward) [m], headings [rad] CCW from +x, knots k = 0..K-1 every
+knot_dt_s. Forecast steps are at t = plan_dt_s, 2 plan_dt_s, ...; t = 0 is the agent's current
+pose (given, or extrapolated back linearly from the first two steps). Boxes are interpolated
+linearly in time (yaw along the shorter arc); NaN anywhere in a box's inputs makes it invalid.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from refine.config import RefineConfig
+from refine.inputs import RefineInput
+
+__all__ = ["AgentKnots", "agent_knots", "select_slots", "wrap_angle"]
+
+
+def wrap_angle(x: np.ndarray) -> np.ndarray:
+    """Angles [rad] wrapped to [-pi, pi)."""
+    return (x + np.pi) % (2 * np.pi) - np.pi
+
+
+@dataclass(frozen=True)
+class AgentKnots:
+    """A agents x M modes at K knots: center (A, M, K, 2) [m], yaw (A, M, K) [rad],
+    half_lw (A, 2) [m] half length / width, valid (A, M, K) bool, considered (A, M) bool
+    (finite score >= the threshold and among the agent's `max_modes` best)."""
+
+    center: np.ndarray
+    yaw: np.ndarray
+    half_lw: np.ndarray
+    valid: np.ndarray
+    considered: np.ndarray
+
+    @property
+    def radius(self) -> np.ndarray:
+        """(A,) [m] bounding-circle radii."""
+        return np.hypot(self.half_lw[:, 0], self.half_lw[:, 1])
+
+
+def agent_knots(inp: RefineInput, cfg: RefineConfig) -> AgentKnots:
+    """Interpolate the forecasts of `inp` to the cfg knots (module docstring)."""
+    xy, yaw = inp.agent_xy, inp.agent_yaw_rad  # (A, M, T, 2), (A, M, T)
+    a, m, t = yaw.shape
+    k = cfg.num_knots
+    if inp.agent_current_xy is not None:
+        c0 = np.broadcast_to(inp.agent_current_xy[:, None, None, :], (a, m, 1, 2))
+    elif t >= 2:
+        c0 = 2.0 * xy[:, :, :1] - xy[:, :, 1:2]
+    else:
+        c0 = xy[:, :, :1]
+    if inp.agent_current_yaw_rad is not None:
+        y0 = np.broadcast_to(inp.agent_current_yaw_rad[:, None, None], (a, m, 1))
+    else:
+        y0 = yaw[:, :, :1]
+    cx = np.concatenate([c0, xy], axis=2)  # (A, M, T + 1, 2) at t = 0, dt, ..., T dt
+    cy = np.concatenate([y0, yaw], axis=2)
+    tk = np.arange(k) * cfg.knot_dt_s / cfg.plan_dt_s  # knot time in plan steps
+    i0 = np.minimum(np.floor(tk + 1e-9).astype(np.int64), t - 1)
+    frac = tk - i0
+    center = cx[:, :, i0] + frac[:, None] * (cx[:, :, i0 + 1] - cx[:, :, i0])
+    dyaw = wrap_angle(cy[:, :, i0 + 1] - cy[:, :, i0])
+    heading = cy[:, :, i0] + frac * dyaw
+    size = np.abs(inp.agent_size_lw_m)
+    valid = np.isfinite(center).all(-1) & np.isfinite(heading)
+    valid &= np.isfinite(size).all(-1)[:, None, None]
+    center = np.where(valid[..., None], center, 0.0)
+    heading = np.where(valid, heading, 0.0)
+    half = np.where(np.isfinite(size), 0.5 * size, 0.0)
+    scores = np.where(np.isfinite(inp.agent_scores), inp.agent_scores, -np.inf)
+    considered = scores >= cfg.agent_score_threshold
+    if m > cfg.max_modes:  # keep the max_modes best-scored modes of each agent
+        rank = np.argsort(np.argsort(-scores, axis=1, kind="stable"), axis=1, kind="stable")
+        considered &= rank < cfg.max_modes
+    return AgentKnots(center, heading, half, valid, considered)
+
+
+def select_slots(
+    agents: AgentKnots, ego_center: np.ndarray, cfg: RefineConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """The (agent, mode) of each of the cfg.collision_slots row blocks, -1 when empty.
+
+    ego_center: (K, 2) [m] ego footprint centres along the tracking reference. Pairs are
+    ranked by their bounding-circle clearance to the ego over knots 1..K-1; only agents
+    closer than cfg.activation_radius_m count, at most cfg.max_agents of them (nearest
+    first), then the nearest pairs fill the slots. Returns (S,) agent and (S,) mode indices.
+    """
+    s = cfg.collision_slots
+    slot_agent = np.full(s, -1, dtype=np.int64)
+    slot_mode = np.full(s, -1, dtype=np.int64)
+    a = agents.center.shape[0]
+    if a == 0 or s == 0:
+        return slot_agent, slot_mode
+    d = np.linalg.norm(agents.center[:, :, 1:] - ego_center[None, None, 1:], axis=-1)
+    d = d - agents.radius[:, None, None] - cfg.ego_half_diagonal_m
+    d = np.where(agents.valid[:, :, 1:], d, np.inf).min(axis=-1)  # (A, M)
+    d = np.where(agents.considered, d, np.inf)
+    near = d < cfg.activation_radius_m
+    agent_clear = np.where(near, d, np.inf).min(axis=1)  # (A,)
+    order = np.argsort(agent_clear, kind="stable")[: cfg.max_agents]
+    keep = np.zeros(a, dtype=bool)
+    keep[order[np.isfinite(agent_clear[order])]] = True
+    d = np.where(near & keep[:, None], d, np.inf)
+    flat = np.argsort(d, axis=None, kind="stable")[:s]
+    flat = flat[np.isfinite(d.reshape(-1)[flat])]
+    ai, mi = np.unravel_index(flat, d.shape)
+    slot_agent[: ai.shape[0]] = ai
+    slot_mode[: mi.shape[0]] = mi
+    return slot_agent, slot_mode

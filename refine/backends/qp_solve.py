@@ -1,0 +1,110 @@
+"""What every QP backend returns for one `RefineProblem`, and the bare OSQP baseline.
+
+A `RefineProblem` is 0.5 z'Pz + q'z s.t. l <= Az <= u with P upper-triangular CSC (OSQP's
+convention, `refine/problem.py`). Backends that need the symmetric Hessian take
+`full_hessian(P)`. Objectives here never include `RefineProblem.cost_constant`.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+from refine.config import RefineConfig
+from refine.problem import RefineProblem
+
+__all__ = ["QpSolve", "bare_osqp_solve", "full_hessian", "osqp_settings"]
+
+_NO_TIME_LIMIT_S = 1e10  # [s] OSQP's default time limit: effectively none
+
+
+@dataclass(frozen=True)
+class QpSolve:
+    """One QP solve by one backend.
+
+    z: (n,) primal solution (NaN when the solver returned none); found: the backend's own
+    success flag (OSQP: status "solved"; qpsolvers: `Solution.found`; ipopt: "Solve_Succeeded");
+    status: the backend's status string; objective: 0.5 z'Pz + q'z (NaN without z);
+    iterations: solver iterations (-1 when unknown); solve_time_s: [s] perf_counter wall time of
+    the call (setup + solve; the conversion into the backend's format included);
+    max_hard_row_violation: [row units] of z on the problem's hard rows (inf without z).
+    """
+
+    solver: str
+    z: np.ndarray
+    found: bool
+    status: str
+    objective: float
+    iterations: int
+    solve_time_s: float
+    max_hard_row_violation: float
+
+    @staticmethod
+    def from_solution(
+        solver: str,
+        problem: RefineProblem,
+        z: np.ndarray | None,
+        found: bool,
+        status: str,
+        iterations: int,
+        solve_time_s: float,
+    ) -> QpSolve:
+        """Fill objective and hard-row violation from `problem` (NaN / inf when z is None)."""
+        n = problem.layout.n
+        ok = z is not None and np.shape(z) == (n,) and bool(np.isfinite(z).all())
+        zz = np.asarray(z, dtype=np.float64) if ok else np.full(n, np.nan)
+        return QpSolve(
+            solver=solver,
+            z=zz,
+            found=bool(found and ok),
+            status=status,
+            objective=problem.objective(zz) if ok else float("nan"),
+            iterations=int(iterations),
+            solve_time_s=float(solve_time_s),
+            max_hard_row_violation=problem.max_hard_row_violation(zz) if ok else float("inf"),
+        )
+
+
+def full_hessian(p_upper: sp.spmatrix) -> sp.csc_matrix:
+    """(n, n) symmetric CSC P from its upper triangle (P + P' - diag P)."""
+    u = sp.triu(p_upper, format="csc")
+    return (u + u.T - sp.diags(u.diagonal())).tocsc()
+
+
+def osqp_settings(cfg: RefineConfig) -> dict[str, float | int | bool]:
+    """The OSQP settings of `cfg` (eps, polishing, max_iter, time_limit; verbose off)."""
+    return {
+        "eps_abs": cfg.eps_abs,
+        "eps_rel": cfg.eps_rel,
+        "polishing": cfg.polishing,
+        "max_iter": cfg.max_iter,
+        # osqp >= 1.0 rejects time_limit <= 0 ("must be positive"); 1e10 s is its "off"
+        "time_limit": cfg.time_limit_s if cfg.time_limit_s > 0 else _NO_TIME_LIMIT_S,
+        "verbose": False,
+    }
+
+
+def bare_osqp_solve(
+    problem: RefineProblem, cfg: RefineConfig, warm_x: np.ndarray | None = None
+) -> QpSolve:
+    """A fresh `osqp.OSQP` set up with the problem's final matrices and solved once (the
+    bench's "bare osqp" baseline: no problem building, no SCP, no checks). warm_x: (n,)
+    optional primal warm start. Timed from setup to the end of solve."""
+    t0 = time.perf_counter()
+    s = osqp.OSQP()
+    s.setup(problem.P, problem.q, problem.A, problem.l, problem.u, **osqp_settings(cfg))
+    if warm_x is not None:
+        s.warm_start(x=warm_x)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = s.solve(raise_error=False)
+    dt = time.perf_counter() - t0
+    found = res.info.status_val == osqp.SolverStatus.OSQP_SOLVED
+    return QpSolve.from_solution(
+        "osqp", problem, res.x, found, str(res.info.status), int(res.info.iter), dt
+    )

@@ -1,0 +1,132 @@
+"""Soft road-boundary half-planes from the nearest boundary segments (left / right side).
+
+For knot k (1..K-1) with the linearised footprint centre c_k = p_lin,k + ahead t_k, every
+boundary segment [q0, q1] (of polylines with finite points) gives a half-plane g . p_k + s >= b:
+
+- if the linearised path from c_0 to c_k crossed that polyline an even number of times (c_k is
+  on the side the ego is on now), g is the unit vector from the segment's closest point q to
+  c_k: the whole segment lies in g . x <= g . q (projection onto a convex set), so the row
+  keeps the footprint on its side of the segment;
+- if odd (the plan drives across the boundary), g is the segment's unit normal pointing away
+  from c_k: the row pulls the footprint back across the segment's line.
+
+b = g . q + r(g) + margin - ahead (g . t_k), r(g) = hl |g . t_k| + hw |g . n_k| the footprint's
+projection on g; its separation at the linearisation point is sep = g . (c_k - q) - r(g) -
+margin. Per side of the heading (the closest point left / right of c_k) the segment with the
+least separation gets the knot's row; it is active when sep < `boundary_activation_m`. One
+slack per side.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from refine.config import RefineConfig
+from refine.layout import ProblemLayout
+
+__all__ = ["boundary_segments", "fill_boundary_rows", "near_segments", "segment_crossings"]
+
+
+def boundary_segments(boundaries: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Finite, non-degenerate segments of polylines (B, P, 2) [m]: start (G, 2), end (G, 2),
+    polyline index (G,)."""
+    b, p = boundaries.shape[:2]
+    if b == 0 or p < 2:
+        return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, dtype=np.int64)
+    q0 = boundaries[:, :-1].reshape(-1, 2)
+    q1 = boundaries[:, 1:].reshape(-1, 2)
+    poly = np.repeat(np.arange(b), p - 1)
+    ok = np.isfinite(q0).all(-1) & np.isfinite(q1).all(-1)
+    ok[ok] = ((q1[ok] - q0[ok]) ** 2).sum(-1) > 1e-12
+    return q0[ok], q1[ok], poly[ok]
+
+
+def near_segments(
+    q0: np.ndarray, q1: np.ndarray, poly: np.ndarray, path: np.ndarray, reach_m: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The segments whose bounding box meets the bounding box of `path` (K, 2) [m] grown by
+    reach_m [m]: only those can be within reach_m of a path point or cross the path."""
+    lo, hi = path.min(axis=0) - reach_m, path.max(axis=0) + reach_m
+    keep = ((np.maximum(q0, q1) >= lo) & (np.minimum(q0, q1) <= hi)).all(axis=-1)
+    return q0[keep], q1[keep], poly[keep]
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+
+def segment_crossings(path: np.ndarray, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
+    """(K-1, G) bool: path segment path[j] -> path[j+1] (path (K, 2)) properly crosses
+    segment [q0, q1] (G, 2) (touching does not count)."""
+    a0, a1 = path[:-1, None], path[1:, None]
+    da, db = a1 - a0, (q1 - q0)[None]
+    o1 = _cross(da, q0[None] - a0)
+    o2 = _cross(da, q1[None] - a0)
+    o3 = _cross(db, a0 - q0[None])
+    o4 = _cross(db, a1 - q0[None])
+    return (o1 * o2 < 0) & (o3 * o4 < 0)
+
+
+def fill_boundary_rows(
+    coo: np.ndarray,
+    l: np.ndarray,  # noqa: E741
+    u: np.ndarray,
+    layout: ProblemLayout,
+    boundaries: np.ndarray,
+    xy_lin: np.ndarray,
+    heading: np.ndarray,
+    cfg: RefineConfig,
+) -> np.ndarray:
+    """Fill the boundary rows (module docstring); returns (2, K) bool active (left, right).
+
+    boundaries: (B, P, 2) [m]; xy_lin: (K, 2) [m]; heading: (K,) [rad] (linearisation).
+    """
+    k = layout.num_knots
+    rows = layout.rows["boundary"]
+    block = layout.A_block(coo, "boundary").reshape(2, k - 1, 3)
+    block[..., 0], block[..., 1], block[..., 2] = 1.0, 0.0, 1.0
+    l[rows], u[rows] = -np.inf, np.inf
+    active = np.zeros((2, k), dtype=bool)
+    t = np.stack([np.cos(heading), np.sin(heading)], axis=-1)  # (K, 2)
+    n = np.stack([-t[:, 1], t[:, 0]], axis=-1)
+    c = xy_lin + cfg.ego_center_ahead_m * t
+    reach = cfg.boundary_activation_m + cfg.boundary_margin_m + cfg.ego_half_diagonal_m
+    q0, q1, poly = near_segments(*boundary_segments(boundaries), c, reach)
+    if q0.shape[0] == 0:
+        return active
+    d = q1 - q0
+    tau = np.clip(((c[:, None] - q0[None]) * d[None]).sum(-1) / (d * d).sum(-1), 0.0, 1.0)
+    q = q0[None] + tau[..., None] * d[None]  # (K, G, 2) closest points
+    diff = c[:, None] - q
+    dist = np.linalg.norm(diff, axis=-1)
+    nd = np.stack([-d[:, 1], d[:, 0]], axis=-1) / np.linalg.norm(d, axis=-1, keepdims=True)
+    away = -np.sign((nd[None] * diff).sum(-1))  # normal pointing from c_k to the line
+    away = np.where(away == 0, 1.0, away)
+    cross = segment_crossings(c, q0, q1)  # (K-1, G)
+    per_poly = np.zeros((k - 1, int(poly.max()) + 1), dtype=np.int64)
+    np.add.at(per_poly.T, poly, cross.T.astype(np.int64))
+    odd = np.vstack([np.zeros((1, per_poly.shape[1]), bool), np.cumsum(per_poly, 0) % 2 == 1])
+    odd = odd[:, poly]  # (K, G)
+    g_near = diff / np.maximum(dist, 1e-9)[..., None]
+    g = np.where((odd | (dist < 1e-6))[..., None], away[..., None] * nd[None], g_near)
+    gt = (g * t[:, None]).sum(-1)
+    r = 0.5 * cfg.ego_length_m * np.abs(gt) + 0.5 * cfg.ego_width_m * np.abs(
+        (g * n[:, None]).sum(-1)
+    )
+    gq = (g * q).sum(-1)
+    sep = (g * c[:, None]).sum(-1) - gq - r - cfg.boundary_margin_m
+    bound = gq + r + cfg.boundary_margin_m - cfg.ego_center_ahead_m * gt
+    left = ((q - c[:, None]) * n[:, None]).sum(-1) > 0  # (K, G)
+    kk = np.arange(k)
+    for side, mask in enumerate((left, ~left)):
+        s_side = np.where(mask, sep, np.inf)
+        j = s_side.argmin(axis=1)  # (K,)
+        sel = s_side[kk, j]
+        act = np.isfinite(sel) & (sel < cfg.boundary_activation_m)
+        act[0] = False
+        active[side] = act
+        block[side, :, 0] = np.where(act[1:], g[kk, j, 0][1:], 1.0)
+        block[side, :, 1] = np.where(act[1:], g[kk, j, 1][1:], 0.0)
+        start = rows.start + side * (k - 1)
+        l[start : start + k - 1] = np.where(act[1:], bound[kk, j][1:], -np.inf)
+    return active

@@ -1,0 +1,134 @@
+"""Independent checks of a trajectory at the QP knots: kinematics, agent overlap, boundaries.
+
+Used for `RefineResult.violations_before/after` and the "solved inaccurate" post-check; they
+never look at OSQP's residuals. Planning frame (x right, y forward) [m]; K knots every
+knot_dt_s; the ego footprint (cfg.ego_length_m x cfg.ego_width_m) is centred
+cfg.ego_center_ahead_m ahead of the LiDAR position along the trajectory heading (its velocity
+direction, held below 0.5 m/s, +y before the first moving knot, as `ppad_opt.kinematics`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ppad_opt.kinematics import MIN_SPEED_FOR_HEADING_MPS, DenseTrajectory, check_kinematics
+from ppad_opt.metrics.collision import rect_corners, sat_overlap
+from refine.agents import AgentKnots
+from refine.boundary_rows import boundary_segments, near_segments
+from refine.config import RefineConfig
+from refine.reference import held_heading
+from refine.result import ViolationReport
+
+__all__ = [
+    "agent_overlap",
+    "boundary_crossing_knots",
+    "dense_from_states",
+    "ego_footprints",
+    "violation_report",
+]
+
+
+def dense_from_states(
+    xy: np.ndarray, velocity: np.ndarray, accel: np.ndarray, dt_s: float
+) -> DenseTrajectory:
+    """`DenseTrajectory` of piecewise-jerk states (K, 2) each (the QP's): jerk_k =
+    (a_{k+1} - a_k) / dt (the last knot repeats the last interval's), the other quantities
+    as `ppad_opt.kinematics.densify` defines them."""
+    k = xy.shape[0]
+    jerk = np.zeros_like(accel)
+    if k > 1:
+        jerk[:-1] = np.diff(accel, axis=0) / dt_s
+        jerk[-1] = jerk[-2]
+    speed = np.hypot(velocity[:, 0], velocity[:, 1])
+    heading = held_heading(velocity, np.full(k, np.pi / 2))
+    t_hat = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
+    n_hat = np.stack([-t_hat[:, 1], t_hat[:, 0]], axis=-1)
+    moving = speed >= MIN_SPEED_FOR_HEADING_MPS
+    cross = velocity[:, 0] * accel[:, 1] - velocity[:, 1] * accel[:, 0]
+    curvature = np.where(moving, cross / np.maximum(speed, MIN_SPEED_FOR_HEADING_MPS) ** 3, 0.0)
+    return DenseTrajectory(
+        t=dt_s * np.arange(k),
+        xy=xy,
+        velocity=velocity,
+        accel=accel,
+        jerk=jerk,
+        heading=heading,
+        speed=speed,
+        lon_accel=(accel * t_hat).sum(-1),
+        lat_accel=(accel * n_hat).sum(-1),
+        curvature=curvature,
+        yaw_rate=curvature * speed,
+    )
+
+
+def ego_footprints(xy: np.ndarray, heading: np.ndarray, cfg: RefineConfig) -> np.ndarray:
+    """(K, 4, 2) [m] ego footprint corners at positions (K, 2) with headings (K,) [rad]."""
+    t = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
+    return rect_corners(xy + cfg.ego_center_ahead_m * t, cfg.ego_length_m, cfg.ego_width_m, heading)
+
+
+def agent_overlap(
+    footprints: np.ndarray, agents: AgentKnots, cfg: RefineConfig
+) -> tuple[int, float]:
+    """(knots among 1..K-1 where the footprints (K, 4, 2) overlap a considered, valid agent
+    box, the largest SAT penetration depth [m] there, 0 when none)."""
+    a = agents.valid.shape[0]
+    if a == 0:
+        return 0, 0.0
+    centre = footprints.mean(axis=1)  # (K, 2)
+    mask = agents.valid & agents.considered[:, :, None]
+    mask[:, :, 0] = False
+    d = np.linalg.norm(agents.center - centre[None, None], axis=-1)
+    mask &= d < agents.radius[:, None, None] + cfg.ego_half_diagonal_m
+    ai, mi, ki = np.nonzero(mask)
+    if ai.size == 0:
+        return 0, 0.0
+    boxes = rect_corners(
+        agents.center[ai, mi, ki],
+        2 * agents.half_lw[ai, 0],
+        2 * agents.half_lw[ai, 1],
+        agents.yaw[ai, mi, ki],
+    )
+    depth = sat_overlap(footprints[ki], boxes)
+    hit = depth > 0
+    if not hit.any():
+        return 0, 0.0
+    return int(np.unique(ki[hit]).size), float(depth[hit].max())
+
+
+def boundary_crossing_knots(footprints: np.ndarray, boundaries: np.ndarray) -> int:
+    """Knots among 1..K-1 where a footprint (K, 4, 2) meets a boundary segment of polylines
+    (B, P, 2) (separating-axis test on the footprint's two axes and the segment normal)."""
+    fp = footprints[1:]  # (K-1, 4, 2)
+    q0, q1, _ = near_segments(*boundary_segments(boundaries), fp.reshape(-1, 2), 0.0)
+    if q0.shape[0] == 0:
+        return 0
+    e1 = fp[:, 1] - fp[:, 0]
+    e2 = fp[:, 2] - fp[:, 1]
+    d = q1 - q0
+    nd = np.stack([-d[:, 1], d[:, 0]], axis=-1)
+    axes = [np.broadcast_to(e1[:, None], (fp.shape[0], q0.shape[0], 2))]
+    axes.append(np.broadcast_to(e2[:, None], axes[0].shape))
+    axes.append(np.broadcast_to(nd[None], axes[0].shape))
+    separated = np.zeros(axes[0].shape[:2], dtype=bool)
+    for ax in axes:
+        pb = (fp[:, None, :, :] * ax[:, :, None, :]).sum(-1)  # (K-1, G, 4)
+        s0 = (q0[None] * ax).sum(-1)
+        s1 = (q1[None] * ax).sum(-1)
+        separated |= (pb.max(-1) < np.minimum(s0, s1)) | (pb.min(-1) > np.maximum(s0, s1))
+    return int((~separated).any(axis=1).sum())
+
+
+def violation_report(
+    dense: DenseTrajectory | None,
+    agents: AgentKnots,
+    boundaries: np.ndarray,
+    cfg: RefineConfig,
+) -> ViolationReport:
+    """The checks of a trajectory at the knots (None or non-finite: kinematics None, 0 counts)."""
+    if dense is None or not (np.isfinite(dense.xy).all() and np.isfinite(dense.velocity).all()):
+        return ViolationReport(None, 0, 0.0, 0)
+    kin = check_kinematics(dense, cfg.limits)
+    fp = ego_footprints(dense.xy, dense.heading, cfg)
+    knots, depth = agent_overlap(fp, agents, cfg)
+    return ViolationReport(kin, knots, depth, boundary_crossing_knots(fp, boundaries))

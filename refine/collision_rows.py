@@ -1,0 +1,131 @@
+"""Soft collision half-planes against predicted agent boxes (one slack per slot).
+
+For a slot (agent a, mode m) at knot k, with the agent box centre c, its four outward face
+normals h (front +u, rear -u, left +w, right -w; u = (cos yaw, sin yaw), w its left normal)
+and half extents e_a(h) (half length for +-u, half width for +-w), the ego footprint (half
+length / width hl, hw, centre `ego_center_ahead_m` ahead of the planned LiDAR position p_k
+along the linearisation tangent t_k, normal n_k) projects on h to r(h) = hl |h.t_k| +
+hw |h.n_k|. The row
+
+    h . p_k + s_slot >= h . c + e_a(h) + r(h) + margin - ahead (h . t_k)
+
+keeps the footprint's projection on h clear of the agent's (a separating axis) unless the
+slack s_slot >= 0 is used. Its separation at the linearisation point is
+sep(h) = h . (p_lin + ahead t) - (h . c + e_a(h) + r(h) + margin).
+
+Face choice (the SCP linearisation): where some face separates (max sep >= 0) the best one;
+on the knots where none does (the linearised plan overlaps the widened box), one face for
+all of them. The plan came from the "entry" face (the best one at the last separated knot
+before the first overlap): it may stay on that side (brake / yield), or pass on another
+side when that needs a push of at most `swerve_max_m` at every overlapping knot (then the
+one with the least total penetration), never jump through to the opposite face; when it
+yields, the later knots that are already past the agent (best face opposite the entry one)
+keep the entry face as well. An agent
+overlapping from the start (on top of the ego) gets the face of least total penetration.
+
+Rows are active where the box exists and its bounding circle comes within
+`activation_radius_m` of the ego's; inactive rows keep their entries and get l = -inf.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from refine.agents import AgentKnots
+from refine.config import RefineConfig
+from refine.layout import ProblemLayout
+
+__all__ = ["fill_collision_rows", "slot_boxes"]
+
+
+def slot_boxes(
+    agents: AgentKnots, slot_agent: np.ndarray, slot_mode: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per slot: centre (S, K, 2) [m], yaw (S, K) [rad], half l/w (S, 2) [m], valid (S, K)."""
+    used = slot_agent >= 0
+    ai, mi = np.where(used, slot_agent, 0), np.where(used, slot_mode, 0)
+    if agents.center.shape[0] == 0:
+        k = agents.center.shape[2]
+        s = slot_agent.shape[0]
+        return np.zeros((s, k, 2)), np.zeros((s, k)), np.zeros((s, 2)), np.zeros((s, k), bool)
+    valid = agents.valid[ai, mi] & used[:, None]
+    return agents.center[ai, mi], agents.yaw[ai, mi], agents.half_lw[ai], valid
+
+
+def _overlap_face(
+    sep: np.ndarray, best: np.ndarray, valid: np.ndarray, overlap: np.ndarray, cfg: RefineConfig
+) -> tuple[int, int, int]:
+    """(the face (0..3) of a slot's overlapping knots, the entry face or -1, the first
+    overlapping knot >= 1) (module docstring).
+
+    sep: (K, 4) [m] separations; best: (K,) best face; valid / overlap: (K,) bool.
+    """
+    pen = np.where(overlap[:, None], -sep, 0.0)  # (K, 4) penetration where overlapping
+    total, worst = pen.sum(0), pen.max(0)
+    first = int(np.argmax(overlap[1:])) + 1
+    before = np.nonzero(valid[:first] & ~overlap[:first])[0]
+    if before.size == 0:  # overlapping from the start (an agent on top of the ego)
+        return int(np.argmin(total)), -1, first
+    entry = int(best[before[-1]])
+    total[entry ^ 1] = np.inf  # never through the agent
+    total[(worst > cfg.swerve_max_m) & (np.arange(4) != entry)] = np.inf
+    return int(np.argmin(total)), entry, first
+
+
+def fill_collision_rows(
+    coo: np.ndarray,
+    l: np.ndarray,  # noqa: E741
+    u: np.ndarray,
+    layout: ProblemLayout,
+    agents: AgentKnots,
+    slot_agent: np.ndarray,
+    slot_mode: np.ndarray,
+    xy_lin: np.ndarray,
+    heading: np.ndarray,
+    cfg: RefineConfig,
+) -> np.ndarray:
+    """Fill the collision rows (module docstring); returns (S, K) bool active rows (k >= 1).
+
+    xy_lin: (K, 2) [m] linearisation positions; heading: (K,) [rad] linearisation heading.
+    """
+    s, k = layout.num_slots, layout.num_knots
+    rows = layout.rows["collision"]
+    block = layout.A_block(coo, "collision").reshape(s, k - 1, 3)
+    active = np.zeros((s, k), dtype=bool)
+    block[..., 0], block[..., 1], block[..., 2] = 1.0, 0.0, 1.0
+    l[rows], u[rows] = -np.inf, np.inf
+    if s == 0 or not (slot_agent >= 0).any():
+        return active
+    c, yaw, half, valid = slot_boxes(agents, slot_agent, slot_mode)
+    ux = np.stack([np.cos(yaw), np.sin(yaw)], axis=-1)  # (S, K, 2)
+    wx = np.stack([-ux[..., 1], ux[..., 0]], axis=-1)
+    normals = np.stack([ux, -ux, wx, -wx], axis=2)  # (S, K, 4, 2)
+    ext = half[:, [0, 0, 1, 1]][:, None, :]  # (S, 1, 4)
+    t = np.stack([np.cos(heading), np.sin(heading)], axis=-1)  # (K, 2)
+    n = np.stack([-t[:, 1], t[:, 0]], axis=-1)
+    ht = (normals * t[None, :, None]).sum(-1)  # (S, K, 4)
+    hn = (normals * n[None, :, None]).sum(-1)
+    r = 0.5 * cfg.ego_length_m * np.abs(ht) + 0.5 * cfg.ego_width_m * np.abs(hn)
+    hc = (normals * c[:, :, None]).sum(-1)
+    bound = hc + ext + r + cfg.collision_margin_m - cfg.ego_center_ahead_m * ht
+    hp = (normals * xy_lin[None, :, None]).sum(-1)
+    sep = hp - bound  # (S, K, 4)
+    best = sep.argmax(-1)
+    overlap = valid & (sep.max(-1) < 0)
+    face = best.copy()
+    for i in np.nonzero(overlap[:, 1:].any(axis=1))[0]:  # at most S slots
+        chosen, entry, first = _overlap_face(sep[i], best[i], valid[i], overlap[i], cfg)
+        face[i, overlap[i]] = chosen
+        if chosen == entry:  # yielding: the later knots stay on the entry side too
+            through = (np.arange(k) >= first) & valid[i] & (best[i] == (entry ^ 1))
+            face[i, through] = entry
+    h = np.take_along_axis(normals, face[..., None, None], axis=2)[:, :, 0]  # (S, K, 2)
+    b = np.take_along_axis(bound, face[..., None], axis=2)[..., 0]  # (S, K)
+    clear = np.linalg.norm(xy_lin + cfg.ego_center_ahead_m * t - c, axis=-1)
+    clear = clear - np.hypot(half[:, :1], half[:, 1:]) - cfg.ego_half_diagonal_m
+    active = valid & (clear < cfg.activation_radius_m)
+    active[:, 0] = False  # knot 0 is pinned
+    block[..., 0] = np.where(active[:, 1:], h[:, 1:, 0], 1.0)
+    block[..., 1] = np.where(active[:, 1:], h[:, 1:, 1], 0.0)
+    l[rows] = np.where(active[:, 1:], b[:, 1:], -np.inf).reshape(-1)
+    return active

@@ -1,0 +1,92 @@
+"""Kinematic rows of the QP, linearised along a heading per knot (knots 1..K-1).
+
+With t_k / n_k the unit tangent / left normal of the linearisation heading (planning frame):
+
+- speed: v_min <= t_k . v_k <= max_speed (v_min = 0: no reversing);
+- longitudinal acceleration: -max_decel <= t_k . a_k <= max_accel;
+- lateral acceleration: |n_k . a_k| <= b_k, b_k = max(min(max_lat_accel,
+  max_curvature * v_lin_k^2, max_yaw_rate * v_lin_k), lat_accel_floor) where v_lin_k is the
+  linearisation speed: kappa v^2 and omega v are the lateral accelerations of the curvature and
+  yaw-rate limits at that speed (research §1 / §5), exact while the speed stays near v_lin;
+- heading cone (SCP passes >= 2, around the previous answer, which satisfies it):
+  |n_k . v_k| <= tan(max_heading_deviation) t_k . v_k, the velocity within
+  max_heading_deviation of the linearisation heading: the rows above are linearised along it,
+  and a car cannot slide sideways (at low speed a small lateral velocity is a large turn);
+- jerk: the jerk vector on 4 world directions d_i (`JERK_DIRECTIONS`): |d_i . j_k| <=
+  max_jerk cos(pi/8), an octagon inscribed in the circle |j| <= max_jerk (exact for any
+  heading). The first interval's jerk is softened by the slack e (cost w_initial_jerk_slack):
+  the measured a_0 may be noisy or unknown (0).
+
+Every bound is the limit times (1 - cfg.row_margin): the rows hold along the linearisation
+heading, the re-check along the result's own. Rows are hard. Curvature and yaw rate are
+re-checked on the result (`refine/checks.py`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from refine.config import RefineConfig
+from refine.layout import JERK_DIRECTIONS, ProblemLayout
+
+__all__ = ["constant_kinematic_entries", "fill_kinematic_rows", "lateral_accel_bound"]
+
+
+def lateral_accel_bound(speed_lin: np.ndarray, cfg: RefineConfig) -> np.ndarray:
+    """(K,) [m/s^2] the lateral-acceleration row bound b_k at linearisation speeds (K,) [m/s]."""
+    lim = cfg.limits
+    scale = 1.0 - cfg.row_margin
+    b = scale * np.minimum(
+        np.minimum(lim.max_lat_accel_mps2, lim.max_curvature_per_m * speed_lin**2),
+        lim.max_yaw_rate_rps * speed_lin,
+    )
+    return np.maximum(b, cfg.lat_accel_floor_mps2)
+
+
+def constant_kinematic_entries(coo: np.ndarray, layout: ProblemLayout, cfg: RefineConfig) -> None:
+    """Write the sample-independent jerk-row coefficients into `coo` (A data, COO order)."""
+    dt = cfg.knot_dt_s
+    d = JERK_DIRECTIONS  # (4, 2)
+    # columns: a_x,k+1, a_x,k, a_y,k+1, a_y,k (, e_x, e_y)
+    coef = np.stack([d[:, 0] / dt, -d[:, 0] / dt, d[:, 1] / dt, -d[:, 1] / dt], axis=1)
+    layout.A_block(coo, "jerk0")[:] = np.concatenate([coef, -d], axis=1)
+    layout.A_block(coo, "jerk")[:] = np.tile(coef, (layout.num_knots - 2, 1))
+
+
+def fill_kinematic_rows(
+    coo: np.ndarray,
+    l: np.ndarray,  # noqa: E741
+    u: np.ndarray,
+    layout: ProblemLayout,
+    heading: np.ndarray,
+    speed_lin: np.ndarray,
+    cfg: RefineConfig,
+    cone: bool = True,
+) -> None:
+    """Fill the speed / accel / jerk rows' coefficients (A data `coo`) and bounds (l, u).
+
+    heading: (K,) [rad] linearisation heading; speed_lin: (K,) [m/s] linearisation speed;
+    cone: whether the heading-cone rows are active (not on the first pass: the learned plan's
+    own heading may be impossible to follow, e.g. a sideways jump).
+    """
+    lim = cfg.limits
+    t = np.stack([np.cos(heading[1:]), np.sin(heading[1:])], axis=1)  # (K-1, 2)
+    n = np.stack([-t[:, 1], t[:, 0]], axis=1)
+    layout.A_block(coo, "speed")[:] = t
+    layout.A_block(coo, "lon_accel")[:] = t
+    layout.A_block(coo, "lat_accel")[:] = n
+    c = math.tan(cfg.max_heading_deviation_rad)
+    layout.A_block(coo, "heading")[:] = np.concatenate([n - c * t, -n - c * t])
+    rows = layout.rows
+    scale = 1.0 - cfg.row_margin
+    l[rows["speed"]], u[rows["speed"]] = 0.0, scale * lim.max_speed_mps
+    l[rows["lon_accel"]] = -scale * lim.max_decel_mps2
+    u[rows["lon_accel"]] = scale * lim.max_accel_mps2
+    b = lateral_accel_bound(speed_lin[1:], cfg)
+    l[rows["lat_accel"]], u[rows["lat_accel"]] = -b, b
+    l[rows["heading"]], u[rows["heading"]] = -np.inf, 0.0 if cone else np.inf
+    j = scale * lim.max_jerk_mps3 * math.cos(math.pi / 8)
+    for fam in ("jerk0", "jerk"):
+        l[rows[fam]], u[rows[fam]] = -j, j

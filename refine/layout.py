@@ -1,0 +1,223 @@
+"""The fixed layout of the refinement QP: variable indices, row families and CSC patterns.
+
+Variables z (n = 6K + 2 + S + 2), per axis c in (x, y) and knot k = 0..K-1 (dt = knot_dt_s):
+position p_c,k [m], velocity v_c,k [m/s], acceleration a_c,k [m/s^2] (piecewise jerk,
+Apollo style), then the first-jerk slack e (2,) [m/s^3], one slack per collision slot (S,) [m]
+and one per boundary side (left, right) [m].
+
+Rows, in order (`RowLayout`; per axis x then y inside a family): ``initial`` (6: p, v, a at
+k = 0), ``dyn_pos`` (2 (K-1): p_{k+1} - p_k - v_k dt - a_k dt^2/3 - a_{k+1} dt^2/6 = 0),
+``dyn_vel`` (2 (K-1): v_{k+1} - v_k - (a_k + a_{k+1}) dt/2 = 0), ``speed`` / ``lon_accel`` /
+``lat_accel`` (K-1 each, knots 1..K-1), ``heading`` (2 (K-1): the velocity cone, left then
+right side), ``jerk0`` (4: the first jerk (a_1 - a_0)/dt - e on the
+4 world directions `JERK_DIRECTIONS`), ``jerk`` (4 (K-2): (a_{k+1} - a_k)/dt on the same
+directions, intervals 1..K-2), ``trust`` (2 (K-1):
+p_c,k), ``collision`` (S (K-1): h . p_k + s_slot), ``boundary`` (2 (K-1): g . p_k + s_side),
+``slack`` (S + 2: s >= 0). Every row keeps its entries in every sample (explicit zeros stay),
+so `osqp.OSQP.update(Px=, Ax=)` applies: the data vectors are filled in COO order and
+permuted into the CSC pattern (`to_csc_data`).
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+__all__ = ["JERK_DIRECTIONS", "ProblemLayout", "RowLayout", "layout_for"]
+
+_ANGLES = np.pi / 4 * np.arange(4)
+# (4, 2) world directions of the jerk octagon rows: 0, 45, 90, 135 deg
+JERK_DIRECTIONS: np.ndarray = np.stack([np.cos(_ANGLES), np.sin(_ANGLES)], axis=-1)
+JERK_DIRECTIONS.setflags(write=False)
+
+ROW_FAMILIES: tuple[str, ...] = (
+    "initial",
+    "dyn_pos",
+    "dyn_vel",
+    "speed",
+    "lon_accel",
+    "lat_accel",
+    "heading",
+    "jerk0",
+    "jerk",
+    "trust",
+    "collision",
+    "boundary",
+    "slack",
+)
+SOFT_FAMILIES: tuple[str, ...] = ("collision", "boundary")
+
+
+@dataclass(frozen=True)
+class RowLayout:
+    """Row family -> slice of rows of A, in `ROW_FAMILIES` order."""
+
+    slices: dict[str, slice]
+
+    def __getitem__(self, family: str) -> slice:
+        return self.slices[family]
+
+
+@dataclass(frozen=True, eq=False)  # identity hash: layouts are cached per (K, S)
+class ProblemLayout:
+    """Indices and CSC patterns of the QP for K knots and S collision slots (module docstring).
+
+    p / v / a: (2, K) int variable index of position / velocity / acceleration per axis and
+    knot; e: (2,) first-jerk slack; s_coll: (S,); s_bnd: (2,). rows: the row families.
+    A_coo_rows / A_coo_cols: the entries of A in COO order (family by family, row by row);
+    A_perm: CSC data = COO data[A_perm]; likewise P (upper triangle). hard_rows: (m,) bool,
+    every row but the soft collision/boundary ones.
+    """
+
+    num_knots: int
+    num_slots: int
+    n: int
+    m: int
+    p: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    e: np.ndarray
+    s_coll: np.ndarray
+    s_bnd: np.ndarray
+    rows: RowLayout
+    hard_rows: np.ndarray
+    A_indptr: np.ndarray
+    A_indices: np.ndarray
+    A_perm: np.ndarray
+    A_coo_offsets: dict[str, tuple[int, int, int]]  # family -> (start, rows, entries per row)
+    P_indptr: np.ndarray
+    P_indices: np.ndarray
+    P_perm: np.ndarray
+    P_coo_rows: np.ndarray
+    P_coo_cols: np.ndarray
+    initial_cols: np.ndarray  # (6,) the variables of the ``initial`` rows, in row order
+    A_cols: np.ndarray  # (nnz_A,) column of each CSC entry (fast products, `matvec_A`)
+    P_cols: np.ndarray  # (nnz_P,) column of each CSC entry of the upper triangle
+
+    def matvec_A(self, data: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """(m,) A z for A's CSC data in the fixed pattern (no sparse matrix is built)."""
+        return np.bincount(self.A_indices, weights=data * z[self.A_cols], minlength=self.m)
+
+    def quad_P(self, data: np.ndarray, z: np.ndarray) -> float:
+        """z' P_sym z for the upper-triangular CSC data of P (off-diagonals counted twice)."""
+        w = data * z[self.P_indices] * z[self.P_cols]
+        off = self.P_indices != self.P_cols
+        return float(w.sum() + w[off].sum())
+
+    def A_matrix(self, data: np.ndarray) -> sp.csc_matrix:
+        """(m, n) CSC of A from its data in the fixed pattern."""
+        return sp.csc_matrix((data, self.A_indices, self.A_indptr), shape=(self.m, self.n))
+
+    def P_matrix(self, data: np.ndarray) -> sp.csc_matrix:
+        """(n, n) upper-triangular CSC of P from its data in the fixed pattern."""
+        return sp.csc_matrix((data, self.P_indices, self.P_indptr), shape=(self.n, self.n))
+
+    def A_block(self, coo: np.ndarray, family: str) -> np.ndarray:
+        """(rows, entries per row) writable view of `coo` (the A data in COO order)."""
+        start, rows, per = self.A_coo_offsets[family]
+        return coo[start : start + rows * per].reshape(rows, per)
+
+    @property
+    def pattern_key(self) -> tuple[int, int, int]:
+        """Hashable identity of the sparsity pattern (a solver set up for it can be updated)."""
+        return (self.num_knots, self.num_slots, int(self.A_indices.shape[0]))
+
+
+def _csc_perm(rows: np.ndarray, cols: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, ...]:
+    """CSC indptr, indices and the COO -> CSC permutation of unique (row, col) entries."""
+    tag = np.arange(1, rows.shape[0] + 1, dtype=np.float64)
+    csc = sp.coo_matrix((tag, (rows, cols)), shape=shape).tocsc()
+    csc.sort_indices()
+    assert csc.nnz == rows.shape[0], "duplicate entries in a fixed pattern"
+    return csc.indptr.copy(), csc.indices.copy(), csc.data.astype(np.int64) - 1
+
+
+@functools.lru_cache(maxsize=8)
+def layout_for(num_knots: int, num_slots: int) -> ProblemLayout:
+    """The layout for K = num_knots knots and S = num_slots collision slots (cached)."""
+    k_, s_ = num_knots, num_slots
+    p = np.stack([np.arange(k_), 3 * k_ + np.arange(k_)])
+    v, a = p + k_, p + 2 * k_
+    e = 6 * k_ + np.arange(2)
+    s_coll = 6 * k_ + 2 + np.arange(s_)
+    s_bnd = 6 * k_ + 2 + s_ + np.arange(2)
+    n = 6 * k_ + 4 + s_
+    ks = np.arange(1, k_)  # knots with kinematic / soft rows
+    kn = np.arange(k_ - 1)  # intervals
+    fam_cols: dict[str, np.ndarray] = {}  # family -> (rows, entries per row) column indices
+    fam_cols["initial"] = np.concatenate([p[:, :1], v[:, :1], a[:, :1]], axis=1).reshape(6, 1)
+    fam_cols["dyn_pos"] = np.concatenate(
+        [np.stack([p[c, kn + 1], p[c, kn], v[c, kn], a[c, kn], a[c, kn + 1]], 1) for c in range(2)]
+    )
+    fam_cols["dyn_vel"] = np.concatenate(
+        [np.stack([v[c, kn + 1], v[c, kn], a[c, kn], a[c, kn + 1]], 1) for c in range(2)]
+    )
+    for fam, var in (("speed", v), ("lon_accel", a), ("lat_accel", a)):
+        fam_cols[fam] = np.stack([var[0, ks], var[1, ks]], 1)
+    fam_cols["heading"] = np.concatenate([fam_cols["speed"]] * 2)  # +side rows, then -side
+    # jerk rows: (interval, direction) order; the first interval also holds the slack e
+    jerk0 = np.array([a[0, 1], a[0, 0], a[1, 1], a[1, 0], e[0], e[1]])
+    fam_cols["jerk0"] = np.repeat(jerk0[None], 4, axis=0)
+    kj = np.arange(1, k_ - 1)
+    jerk = np.stack([a[0, kj + 1], a[0, kj], a[1, kj + 1], a[1, kj]], 1)
+    fam_cols["jerk"] = np.repeat(jerk, 4, axis=0)
+    fam_cols["trust"] = np.concatenate([p[0, ks], p[1, ks]])[:, None]
+    slot = np.repeat(np.arange(s_), k_ - 1)
+    kk = np.tile(ks, s_)
+    fam_cols["collision"] = np.stack([p[0, kk], p[1, kk], s_coll[slot]], 1).reshape(-1, 3)
+    side = np.repeat(np.arange(2), k_ - 1)
+    kb = np.tile(ks, 2)
+    fam_cols["boundary"] = np.stack([p[0, kb], p[1, kb], s_bnd[side]], 1)
+    fam_cols["slack"] = np.concatenate([s_coll, s_bnd])[:, None]
+    slices, offsets, all_rows, all_cols = {}, {}, [], []
+    row0 = coo0 = 0
+    for fam in ROW_FAMILIES:
+        cols = fam_cols[fam].reshape(fam_cols[fam].shape[0], -1)
+        nr, per = cols.shape
+        slices[fam] = slice(row0, row0 + nr)
+        offsets[fam] = (coo0, nr, per)
+        all_rows.append(np.repeat(np.arange(row0, row0 + nr), per))
+        all_cols.append(cols.reshape(-1))
+        row0 += nr
+        coo0 += nr * per
+    m = row0
+    a_indptr, a_indices, a_perm = _csc_perm(
+        np.concatenate(all_rows), np.concatenate(all_cols), (m, n)
+    )
+    hard = np.ones(m, dtype=bool)
+    for fam in SOFT_FAMILIES:
+        hard[slices[fam]] = False
+    # P (upper triangle): full diagonal, the (x_k, y_k) tracking pair, the (a_k, a_k+1) jerk pair
+    pr = [np.arange(n), p[0, ks], a[0, kn], a[1, kn]]
+    pc = [np.arange(n), p[1, ks], a[0, kn + 1], a[1, kn + 1]]
+    p_rows, p_cols = np.concatenate(pr), np.concatenate(pc)
+    p_indptr, p_indices, p_perm = _csc_perm(p_rows, p_cols, (n, n))
+    return ProblemLayout(
+        num_knots=k_,
+        num_slots=s_,
+        n=n,
+        m=m,
+        p=p,
+        v=v,
+        a=a,
+        e=e,
+        s_coll=s_coll,
+        s_bnd=s_bnd,
+        rows=RowLayout(slices),
+        hard_rows=hard,
+        A_indptr=a_indptr,
+        A_indices=a_indices,
+        A_perm=a_perm,
+        A_coo_offsets=offsets,
+        P_indptr=p_indptr,
+        P_indices=p_indices,
+        P_perm=p_perm,
+        P_coo_rows=p_rows,
+        P_coo_cols=p_cols,
+        initial_cols=fam_cols["initial"].reshape(-1),
+        A_cols=np.repeat(np.arange(n), np.diff(a_indptr)),
+        P_cols=np.repeat(np.arange(n), np.diff(p_indptr)),
+    )

@@ -1,0 +1,230 @@
+"""`build_problem`: the refinement QP of one sample as OSQP matrices with a fixed sparsity.
+
+The QP (REFINE.md "Formulation", research §1): minimise 0.5 z'Pz + q'z s.t. l <= Az <= u, with
+z the piecewise-jerk states of both axes at K knots plus slacks (`refine/layout.py`). Row
+families, in `RowLayout` order: initial state (equalities), integration (equalities),
+kinematic rows (`refine/kinematic_rows.py`), trust region, collision half-planes
+(`refine/collision_rows.py`), road-boundary half-planes (`refine/boundary_rows.py`), slack
+sign rows. The pattern of P and A depends only on the config (`layout_for`), never on the
+sample: inactive rows keep their entries and get l = -inf, u = +inf.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from ppad_opt.kinematics import DenseTrajectory
+from refine.agents import AgentKnots, agent_knots, select_slots
+from refine.boundary_rows import fill_boundary_rows
+from refine.collision_rows import fill_collision_rows
+from refine.config import RefineConfig
+from refine.cost import build_cost
+from refine.exceptions import RefineInputError
+from refine.inputs import RefineInput
+from refine.kinematic_rows import constant_kinematic_entries, fill_kinematic_rows
+from refine.layout import ProblemLayout, layout_for
+from refine.reference import frames, held_heading, initial_accel, tracking_reference
+
+__all__ = [
+    "Linearisation",
+    "PreparedSample",
+    "RefineProblem",
+    "build_problem",
+    "prepare_sample",
+    "relinearise",
+]
+
+
+@dataclass(frozen=True)
+class Linearisation:
+    """Where the rows are linearised (planning frame).
+
+    xy: (K, 2) [m] positions; velocity: (K, 2) [m/s]; trust_region: whether the trust-region
+    rows |p_k - xy_k| <= cfg.trust_region_m are active (passes after the first).
+    """
+
+    xy: np.ndarray
+    velocity: np.ndarray
+    trust_region: bool = False
+
+
+@dataclass(frozen=True)
+class RefineProblem:
+    """One QP, ready for OSQP (or any QP solver through `P`, `q`, `A`, `l`, `u`).
+
+    P: (n, n) CSC, upper triangle (OSQP convention); q: (n,); A: (m, n) CSC; l, u: (m,) with
+    +-inf for absent bounds. P_data / A_data are the CSC data in the fixed pattern of `layout`
+    (what `osqp.OSQP.update(Px=..., Ax=...)` takes). cost_constant: the constant term, so
+    0.5 z'Pz + q'z + cost_constant is the full cost (>= 0).
+    reference: the learned plan densified to the K knots (the tracking target).
+    linearisation: where the rows were built; heading: (K,) [rad] the linearisation heading.
+    collision_active: (S, K) bool rows in use; slot_agent / slot_mode: (S,) int the
+    (agent, mode) of each collision slot, -1 when empty. boundary_active: (2, K) bool.
+    """
+
+    P_data: np.ndarray
+    q: np.ndarray
+    A_data: np.ndarray
+    l: np.ndarray  # noqa: E741 (OSQP's name)
+    u: np.ndarray
+    cost_constant: float
+    layout: ProblemLayout
+    reference: DenseTrajectory
+    linearisation: Linearisation
+    heading: np.ndarray
+    collision_active: np.ndarray
+    slot_agent: np.ndarray
+    slot_mode: np.ndarray
+    boundary_active: np.ndarray
+
+    @property
+    def P(self) -> sp.csc_matrix:
+        """(n, n) upper-triangular CSC cost matrix in the fixed pattern."""
+        return self.layout.P_matrix(self.P_data)
+
+    @property
+    def A(self) -> sp.csc_matrix:
+        """(m, n) CSC constraint matrix in the fixed pattern."""
+        return self.layout.A_matrix(self.A_data)
+
+    def row_violation(self, z: np.ndarray) -> np.ndarray:
+        """(m,) max(l - Az, Az - u, 0) of a candidate solution z (n,), in row units."""
+        az = self.layout.matvec_A(self.A_data, z)
+        return np.maximum(np.maximum(self.l - az, az - self.u), 0.0)
+
+    def max_hard_row_violation(self, z: np.ndarray) -> float:
+        """Largest violation of the hard rows (all rows but collision/boundary) by z (n,)."""
+        v = self.row_violation(z)[self.layout.hard_rows]
+        return float(v.max(initial=0.0)) if np.isfinite(v).all() else float("inf")
+
+    def objective(self, z: np.ndarray) -> float:
+        """0.5 z'Pz + q'z (without `cost_constant`) of z (n,)."""
+        return 0.5 * self.layout.quad_P(self.P_data, z) + float(self.q @ z)
+
+
+@dataclass(frozen=True)
+class PreparedSample:
+    """The linearisation-independent part of one sample's QP (built once, reused by SCP).
+
+    reference: the densified learned plan; agents: forecasts at the knots; slot_agent /
+    slot_mode: (S,) the (agent, mode) per collision slot (-1 empty), chosen along the
+    reference; P_data, q, cost_constant: the cost (it depends on the reference only).
+    """
+
+    inp: RefineInput
+    cfg: RefineConfig
+    layout: ProblemLayout
+    reference: DenseTrajectory
+    agents: AgentKnots
+    slot_agent: np.ndarray
+    slot_mode: np.ndarray
+    P_data: np.ndarray
+    q: np.ndarray
+    cost_constant: float
+
+
+def prepare_sample(inp: RefineInput, cfg: RefineConfig) -> PreparedSample:
+    """The reference, agents, slots and cost of `inp` (see `build_problem` for the errors)."""
+    if not inp.is_finite():
+        raise RefineInputError(
+            f"RefineInput {inp.sample_token!r}: plan_xy / ego state must be finite to build a QP"
+        )
+    ref = tracking_reference(inp, cfg)
+    layout = layout_for(cfg.num_knots, cfg.collision_slots)
+    agents = agent_knots(inp, cfg)
+    t_ref, _ = frames(ref.heading)
+    slot_agent, slot_mode = select_slots(agents, ref.xy + cfg.ego_center_ahead_m * t_ref, cfg)
+    p_data, q, const = build_cost(layout, ref.xy, ref.heading, cfg, ref.accel)
+    return PreparedSample(inp, cfg, layout, ref, agents, slot_agent, slot_mode, p_data, q, const)
+
+
+@functools.lru_cache(maxsize=8)
+def _constant_rows(layout: ProblemLayout, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A data (COO order), l and u with every sample-independent entry filled (read-only)."""
+    nnz = int(layout.A_indices.shape[0])
+    coo, l, u = np.zeros(nnz), np.zeros(layout.m), np.zeros(layout.m)  # noqa: E741
+    layout.A_block(coo, "initial")[:] = 1.0
+    k = layout.num_knots
+    pos = layout.A_block(coo, "dyn_pos")  # p_{k+1}, p_k, v_k, a_k, a_{k+1}
+    pos[:] = [1.0, -1.0, -dt, -(dt**2) / 3.0, -(dt**2) / 6.0]
+    vel = layout.A_block(coo, "dyn_vel")  # v_{k+1}, v_k, a_k, a_{k+1}
+    vel[:] = [1.0, -1.0, -dt / 2.0, -dt / 2.0]
+    layout.A_block(coo, "trust")[:] = 1.0
+    layout.A_block(coo, "slack")[:] = 1.0
+    rows = layout.rows
+    l[rows["trust"]], u[rows["trust"]] = -np.inf, np.inf
+    l[rows["slack"]], u[rows["slack"]] = 0.0, np.inf
+    del k
+    for arr in (coo, l, u):
+        arr.setflags(write=False)
+    return coo, l, u
+
+
+def relinearise(prep: PreparedSample, linearisation: Linearisation | None = None) -> RefineProblem:
+    """The QP of a prepared sample, rows linearised at `linearisation` (None: the reference)."""
+    cfg, layout, ref, inp = prep.cfg, prep.layout, prep.reference, prep.inp
+    if linearisation is None:
+        linearisation = Linearisation(ref.xy, ref.velocity, trust_region=False)
+        heading = ref.heading
+        speed = ref.speed
+    else:
+        heading = held_heading(linearisation.velocity, ref.heading)
+        # the next answer may brake further: bound its lateral rows at a lower speed
+        speed_lin = np.hypot(linearisation.velocity[:, 0], linearisation.velocity[:, 1])
+        speed = cfg.scp_speed_factor * np.minimum(speed_lin, ref.speed)
+    coo0, l0, u0 = _constant_rows(layout, cfg.knot_dt_s)
+    coo, l, u = coo0.copy(), l0.copy(), u0.copy()  # noqa: E741
+    constant_kinematic_entries(coo, layout, cfg)
+    a0 = initial_accel(inp, cfg)
+    init = np.array([0.0, 0.0, inp.ego_velocity_mps[0], inp.ego_velocity_mps[1], a0[0], a0[1]])
+    l[layout.rows["initial"]] = u[layout.rows["initial"]] = init[[0, 2, 4, 1, 3, 5]]
+    fill_kinematic_rows(coo, l, u, layout, heading, speed, cfg, cone=linearisation.trust_region)
+    if linearisation.trust_region:
+        tr = layout.rows["trust"]
+        centre = np.concatenate([linearisation.xy[1:, 0], linearisation.xy[1:, 1]])
+        l[tr], u[tr] = centre - cfg.trust_region_m, centre + cfg.trust_region_m
+    coll = fill_collision_rows(
+        coo,
+        l,
+        u,
+        layout,
+        prep.agents,
+        prep.slot_agent,
+        prep.slot_mode,
+        linearisation.xy,
+        heading,
+        cfg,
+    )
+    bnd = fill_boundary_rows(coo, l, u, layout, inp.boundaries_xy, linearisation.xy, heading, cfg)
+    return RefineProblem(
+        P_data=prep.P_data,
+        q=prep.q,
+        A_data=coo[layout.A_perm],
+        l=l,
+        u=u,
+        cost_constant=prep.cost_constant,
+        layout=layout,
+        reference=ref,
+        linearisation=linearisation,
+        heading=heading,
+        collision_active=coll,
+        slot_agent=prep.slot_agent,
+        slot_mode=prep.slot_mode,
+        boundary_active=bnd,
+    )
+
+
+def build_problem(
+    inp: RefineInput, cfg: RefineConfig, linearisation: Linearisation | None = None
+) -> RefineProblem:
+    """The QP of `inp` linearised at `linearisation` (None: the densified learned plan).
+
+    Pure: the same input gives the same matrices; the sparsity pattern depends on cfg only.
+    Raises RefineInputError when the plan or ego state is not finite or the plan does not
+    have cfg.num_waypoints waypoints.
+    """
+    return relinearise(prepare_sample(inp, cfg), linearisation)

@@ -1,0 +1,127 @@
+"""`RefineResult` (what `Refiner.refine` returns) and `ViolationReport` (before/after checks).
+
+Planning frame (LiDAR_TOP at t0: x right, y forward) [m]; K knots every 0.1 s from t = 0
+(K = 31), T waypoints every 0.5 s from t = 0.5 s (T = 6).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ppad_opt.kinematics import KinematicReport
+
+if TYPE_CHECKING:
+    from refine.problem import RefineProblem
+
+__all__ = [
+    "STATUS_INVALID_INPUT",
+    "STATUS_SOLVED",
+    "STATUS_SOLVED_INACCURATE",
+    "RefineResult",
+    "ViolationReport",
+]
+
+STATUS_SOLVED = "solved"  # OSQP's status string for status_val 1
+STATUS_SOLVED_INACCURATE = "solved inaccurate"  # OSQP's status_val 2
+STATUS_INVALID_INPUT = "invalid_input"  # ours: non-finite plan / ego state, nothing was solved
+
+
+@dataclass(frozen=True)
+class ViolationReport:
+    """What a trajectory (at the K knots) violates.
+
+    kinematics: `ppad_opt.kinematics.check_kinematics` of the trajectory against the config's
+        limits (the learned plan: densified with `ppad_opt.kinematics.densify`; the refined one:
+        from the QP states); None when the trajectory is not finite.
+    collision_knots: knots (of 1..K-1) where the ego footprint overlaps a considered predicted
+        agent box (modes above the score threshold; SAT, touching is not overlapping).
+    max_penetration_m: [m] the largest SAT overlap depth there (0 when none).
+    boundary_knots: knots where the ego footprint crosses a road-boundary polyline.
+    """
+
+    kinematics: KinematicReport | None
+    collision_knots: int
+    max_penetration_m: float
+    boundary_knots: int
+
+    @property
+    def collides(self) -> bool:
+        """Whether any knot overlaps a predicted agent box."""
+        return self.collision_knots > 0
+
+    @property
+    def any_violation(self) -> bool:
+        """Any kinematic excess, collision or boundary crossing (non-finite counts)."""
+        kin = True if self.kinematics is None else self.kinematics.any_violation
+        return kin or self.collision_knots > 0 or self.boundary_knots > 0
+
+
+@dataclass(frozen=True)
+class RefineResult:
+    """The outcome of refining one plan.
+
+    t_s: (K,) [s] knot times 0, 0.1, ..., 3.0.
+    xy: (K, 2) [m] refined trajectory at the knots (xy[0] = (0, 0)); on fallback the learned
+        plan densified (`ppad_opt.kinematics.densify`), NaN where that is impossible.
+    velocity_mps: (K, 2) [m/s]; accel_mps2: (K, 2) [m/s^2] at the knots (same rule).
+    plan_xy: (T, 2) [m] the 0.5 s resampling (xy at k = 5, 10, ..., 30); on fallback the input
+        plan unchanged.
+    found: True iff the QP answer was accepted (status "solved", or "solved inaccurate" that
+        passed the post-check); False = fallback to the input plan.
+    status: OSQP's status string of the last pass (`osqp` `info.status`, e.g. "solved",
+        "primal infeasible"), or `STATUS_INVALID_INPUT`.
+    fallback_reason: why the input plan was returned (None when found).
+    scp_passes: QP solves done; iterations: OSQP iterations summed over them;
+    pass_statuses: OSQP's status of each pass (the last one may be a rejected re-linearisation
+        while an earlier pass was accepted: `status` is the accepted pass's).
+    build_time_s / solve_time_s: [s] perf_counter time building matrices / in OSQP (update +
+        solve) summed over passes.
+    objective: the accepted QP's full cost 0.5 z'Pz + q'z + const (>= 0; NaN on fallback).
+    slack_used: [m] the largest collision/boundary slack of the accepted solution (0 = every
+        soft row held).
+    max_hard_row_violation: [row units] the largest violation of the accepted QP's hard rows by
+        its solution, computed from the matrices (NaN when nothing was solved).
+    violations_before / violations_after: the input plan's / the returned trajectory's checks.
+    problem: the `RefineProblem` of the accepted pass (on fallback: of the last pass built;
+        None when nothing was built), for benches: `objective` belongs to it.
+    """
+
+    t_s: np.ndarray
+    xy: np.ndarray
+    velocity_mps: np.ndarray
+    accel_mps2: np.ndarray
+    plan_xy: np.ndarray
+    found: bool
+    status: str
+    fallback_reason: str | None
+    scp_passes: int
+    iterations: int
+    build_time_s: float
+    solve_time_s: float
+    objective: float
+    slack_used: float
+    max_hard_row_violation: float
+    violations_before: ViolationReport
+    violations_after: ViolationReport
+    pass_statuses: tuple[str, ...] = ()
+    problem: RefineProblem | None = field(default=None, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        k = self.t_s.shape[0]
+        for name in ("xy", "velocity_mps", "accel_mps2"):
+            if getattr(self, name).shape != (k, 2):
+                raise ValueError(
+                    f"RefineResult.{name}: expected ({k}, 2), got {getattr(self, name).shape}"
+                )
+        if self.plan_xy.ndim != 2 or self.plan_xy.shape[1] != 2:
+            raise ValueError(f"RefineResult.plan_xy: expected (T, 2), got {self.plan_xy.shape}")
+        if self.found != (self.fallback_reason is None):
+            raise ValueError("RefineResult: fallback_reason must be None exactly when found")
+
+    @property
+    def total_time_s(self) -> float:
+        """[s] build + solve time."""
+        return self.build_time_s + self.solve_time_s

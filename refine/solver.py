@@ -1,0 +1,319 @@
+"""`Refiner`: the persistent OSQP solver, the SCP loop and the accept / fall-back logic.
+
+Per sample (REFINE.md, research §2.6):
+
+1. a plan or ego state with NaN/inf -> fallback, status `STATUS_INVALID_INPUT`;
+2. pass 1: the QP linearised along the learned plan; passes 2..cfg.scp_passes: re-linearised
+   around the last accepted solution with the trust region |p_k - p_lin,k| <= trust_region_m,
+   warm-started. The loop stops early once a solution passes the independent checks
+   (`refine/checks.py`: no kinematic excess, no predicted-agent overlap, no boundary crossing);
+3. a pass is accepted when OSQP says "solved" or "solved inaccurate", its solution is finite
+   and violates no hard row by more than cfg.accept_tolerance (recomputed from the matrices),
+   and, for "solved inaccurate" only, it overlaps predicted agents at no more knots than the
+   learned plan does;
+4. the last accepted pass is returned; when pass 1 is not accepted the learned plan comes back
+   unchanged (`found=False`) with OSQP's status and the reason.
+
+One `osqp.OSQP` is set up per sparsity pattern (which depends on the config only) and then
+only updated (q, l, u, Px, Ax): no new workspace per sample. SCP passes warm-start from the
+previous pass; each sample starts from its own reference (primal: the densified plan, dual 0)
+with the initial rho, so its result does not depend on the samples solved before it (measured
+on the demo val split: 100 iterations median from the reference vs 75 from the previous sample,
+and no difference in the median solve time).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import osqp
+
+from ppad_opt.kinematics import DenseTrajectory
+from refine.agents import AgentKnots
+from refine.checks import dense_from_states, violation_report
+from refine.config import RefineConfig
+from refine.inputs import RefineInput
+from refine.problem import Linearisation, RefineProblem, prepare_sample, relinearise
+from refine.reference import check_plan_length
+from refine.result import (
+    STATUS_INVALID_INPUT,
+    STATUS_SOLVED_INACCURATE,
+    RefineResult,
+    ViolationReport,
+)
+
+__all__ = ["Refiner", "osqp_settings"]
+
+_NO_TIME_LIMIT_S = 1e10  # OSQP's default: effectively off
+_RHO0 = 0.1  # OSQP's default initial ADMM step; reset per sample (adaptive rho moves it)
+
+
+def osqp_settings(cfg: RefineConfig) -> dict[str, object]:
+    """The `osqp.OSQP.setup` settings of a config (names of osqp >= 1.0)."""
+    return {
+        "verbose": False,
+        "rho": _RHO0,
+        "eps_abs": cfg.eps_abs,
+        "eps_rel": cfg.eps_rel,
+        "polishing": cfg.polishing,
+        "max_iter": cfg.max_iter,
+        "time_limit": cfg.time_limit_s if cfg.time_limit_s > 0 else _NO_TIME_LIMIT_S,
+        "warm_starting": True,
+    }
+
+
+@dataclass(frozen=True)
+class _Pass:
+    """One accepted QP pass: the problem, its solution z (n,), the dense trajectory, checks."""
+
+    problem: RefineProblem
+    status: str
+    z: np.ndarray
+    dense: DenseTrajectory
+    report: ViolationReport
+
+
+class Refiner:
+    """Refines learned plans with one persistent `osqp.OSQP` (module docstring).
+
+    `refine` never raises for a well-formed `RefineInput` whose plan length matches the config:
+    non-finite values, empty agent sets, agents on top of the ego and infeasible limits all give
+    a fallback result with a status and a reason. Not thread-safe (one solver workspace).
+    """
+
+    def __init__(self, cfg: RefineConfig | None = None) -> None:
+        self.cfg = cfg if cfg is not None else RefineConfig()
+        self._solver: osqp.OSQP | None = None
+        self._pattern: tuple[int, int, int] | None = None
+        self._cold = True  # next solve starts from the reference (no usable warm start)
+
+    def reset(self) -> None:
+        """Forget the OSQP workspace and its warm start (the next call sets up afresh)."""
+        self._solver, self._pattern, self._cold = None, None, True
+
+    # ------------------------------------------------------------------ solving
+
+    def _start_sample(self) -> None:
+        """Each sample starts from its own reference with the initial rho, so a result depends
+        on its input only (not on the samples before it, nor on how a file is split)."""
+        self._cold = True
+        if self._solver is not None:
+            self._solver.update_settings(rho=_RHO0)
+
+    def _reference_start(self, prob: RefineProblem) -> np.ndarray:
+        """(n,) primal start: the reference states, slacks 0."""
+        lay, ref = prob.layout, prob.reference
+        z = np.zeros(lay.n)
+        for c in range(2):
+            z[lay.p[c]], z[lay.v[c]], z[lay.a[c]] = (
+                ref.xy[:, c],
+                ref.velocity[:, c],
+                ref.accel[:, c],
+            )
+        return z
+
+    def _solve(self, prob: RefineProblem) -> tuple[np.ndarray, str, int, int]:
+        """Solve `prob` on the persistent workspace: (z, status string, status value, iters)."""
+        if self._solver is None or self._pattern != prob.layout.pattern_key:
+            self._solver = osqp.OSQP()
+            self._solver.setup(prob.P, prob.q, prob.A, prob.l, prob.u, **osqp_settings(self.cfg))
+            self._pattern = prob.layout.pattern_key
+            self._cold = True
+        # always through `update` (also right after setup): then the workspace, and so the
+        # answer, depend on this problem's data only, to the last bit
+        self._solver.update(q=prob.q, l=prob.l, u=prob.u, Px=prob.P_data, Ax=prob.A_data)
+        if self._cold:
+            self._solver.warm_start(x=self._reference_start(prob), y=np.zeros(prob.layout.m))
+        res = self._solver.solve(raise_error=False)
+        info = res.info
+        z = np.asarray(res.x, dtype=np.float64)
+        return z, str(info.status), int(info.status_val), int(info.iter)
+
+    def _check_pass(
+        self,
+        prob: RefineProblem,
+        z: np.ndarray,
+        status: str,
+        status_val: int,
+        before: ViolationReport,
+        agents: AgentKnots,
+        inp: RefineInput,
+    ) -> tuple[_Pass | None, str | None]:
+        """(the accepted pass, None) or (None, why it is rejected)."""
+        if status_val not in (1, 2):  # osqp.SolverStatus: 1 solved, 2 solved inaccurate
+            return None, f"osqp status {status!r}"
+        if not np.isfinite(z).all():
+            return None, f"osqp status {status!r} with a non-finite solution"
+        # knot 0 is the ego state by equality rows, met to the solver's accuracy: make it exact
+        z = z.copy()
+        z[prob.layout.initial_cols] = prob.l[prob.layout.rows["initial"]]
+        worst = prob.max_hard_row_violation(z)
+        if worst > self.cfg.accept_tolerance:
+            return None, (
+                f"osqp status {status!r}: a hard row is violated by {worst:.3g} > "
+                f"accept_tolerance {self.cfg.accept_tolerance:g}"
+            )
+        lay = prob.layout
+        dense = dense_from_states(z[lay.p].T, z[lay.v].T, z[lay.a].T, self.cfg.knot_dt_s)
+        report = violation_report(dense, agents, inp.boundaries_xy, self.cfg)
+        if status == STATUS_SOLVED_INACCURATE and report.collision_knots > before.collision_knots:
+            return None, (
+                f"osqp status {status!r}: overlaps predicted agents at "
+                f"{report.collision_knots} knots, the plan at {before.collision_knots}"
+            )
+        return _Pass(prob, status, z, dense, report), None
+
+    # ------------------------------------------------------------------ public
+
+    def refine(self, inp: RefineInput) -> RefineResult:
+        """Refine one plan (module docstring; `RefineResult` for what comes back).
+
+        Raises RefineInputError only when inp.plan_xy does not have cfg.num_waypoints rows.
+        """
+        cfg = self.cfg
+        t0 = time.perf_counter()
+        check_plan_length(inp, cfg)
+        self._start_sample()
+        if not inp.is_finite():
+            empty = ViolationReport(None, 0, 0.0, 0)
+            return self._fallback(
+                inp,
+                None,
+                STATUS_INVALID_INPUT,
+                "plan_xy / ego state not finite",
+                empty,
+                (),
+                0,
+                0,
+                time.perf_counter() - t0,
+                0.0,
+                None,
+            )
+        prep = prepare_sample(inp, cfg)
+        before = violation_report(prep.reference, prep.agents, inp.boundaries_xy, cfg)
+        build_s, solve_s = time.perf_counter() - t0, 0.0
+        lin: Linearisation | None = None
+        accepted: _Pass | None = None
+        statuses: list[str] = []
+        iterations, reason, last_prob = 0, None, None
+        for _ in range(cfg.scp_passes):
+            tb = time.perf_counter()
+            prob = last_prob = relinearise(prep, lin)
+            ts = time.perf_counter()
+            build_s += ts - tb
+            try:
+                z, status, status_val, iters = self._solve(prob)
+            except ValueError as exc:  # OSQP refuses the data (osqp.OSQPException is one)
+                z, status, status_val, iters = np.full(prob.layout.n, np.nan), "error", -1, 0
+                reason = f"osqp error: {exc}"
+            solve_s += time.perf_counter() - ts
+            statuses.append(status)
+            iterations += iters
+            tc = time.perf_counter()
+            step, why = self._check_pass(prob, z, status, status_val, before, prep.agents, inp)
+            build_s += time.perf_counter() - tc
+            if step is None:
+                reason = reason or why
+                self._cold = True
+                break
+            accepted, self._cold = step, False
+            if not step.report.any_violation:
+                break
+            lin = Linearisation(step.dense.xy, step.dense.velocity, trust_region=True)
+        if accepted is None:
+            return self._fallback(
+                inp,
+                prep.reference,
+                statuses[-1],
+                reason or "not accepted",
+                before,
+                tuple(statuses),
+                len(statuses),
+                iterations,
+                build_s,
+                solve_s,
+                last_prob,
+            )
+        return self._result(inp, accepted, before, tuple(statuses), iterations, build_s, solve_s)
+
+    # ------------------------------------------------------------------ results
+
+    def _result(
+        self,
+        inp: RefineInput,
+        step: _Pass,
+        before: ViolationReport,
+        statuses: tuple[str, ...],
+        iterations: int,
+        build_s: float,
+        solve_s: float,
+    ) -> RefineResult:
+        prob, z, dense = step.problem, step.z, step.dense
+        lay = prob.layout
+        stride = self.cfg.knots_per_waypoint
+        slack = z[np.concatenate([lay.s_coll, lay.s_bnd])]
+        return RefineResult(
+            t_s=dense.t,
+            xy=dense.xy,
+            velocity_mps=dense.velocity,
+            accel_mps2=dense.accel,
+            plan_xy=dense.xy[stride::stride].copy(),
+            found=True,
+            status=step.status,
+            fallback_reason=None,
+            scp_passes=len(statuses),
+            iterations=iterations,
+            build_time_s=build_s,
+            solve_time_s=solve_s,
+            objective=prob.objective(z) + prob.cost_constant,
+            slack_used=float(np.maximum(slack, 0.0).max(initial=0.0)),
+            max_hard_row_violation=prob.max_hard_row_violation(z),
+            violations_before=before,
+            violations_after=step.report,
+            pass_statuses=statuses,
+            problem=prob,
+        )
+
+    def _fallback(
+        self,
+        inp: RefineInput,
+        reference: DenseTrajectory | None,
+        status: str,
+        reason: str,
+        before: ViolationReport,
+        statuses: tuple[str, ...],
+        passes: int,
+        iterations: int,
+        build_s: float,
+        solve_s: float,
+        prob: RefineProblem | None,
+    ) -> RefineResult:
+        k = self.cfg.num_knots
+        t = self.cfg.knot_dt_s * np.arange(k)
+        if reference is None:
+            xy = vel = acc = np.full((k, 2), np.nan)
+        else:
+            xy, vel, acc = reference.xy, reference.velocity, reference.accel
+        return RefineResult(
+            t_s=t,
+            xy=xy,
+            velocity_mps=vel,
+            accel_mps2=acc,
+            plan_xy=np.array(inp.plan_xy),
+            found=False,
+            status=status,
+            fallback_reason=reason,
+            scp_passes=passes,
+            iterations=iterations,
+            build_time_s=build_s,
+            solve_time_s=solve_s,
+            objective=float("nan"),
+            slack_used=float("nan"),
+            max_hard_row_violation=float("nan"),
+            violations_before=before,
+            violations_after=before,
+            pass_statuses=statuses,
+            problem=prob,
+        )

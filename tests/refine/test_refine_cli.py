@@ -1,0 +1,144 @@
+"""`ppad refine` end to end on the tiny world, and the refine config file.
+
+Plans come from the constant-velocity baseline (no forecasts: `--obstacles predicted` gives
+the refiner road boundaries only) and are refined against ground-truth futures with
+`--obstacles gt`; the 2-process mode must give the same file as one process.
+"""
+
+import csv
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ppad_opt.cli import main
+from ppad_opt.config import ConfigError, load_config
+from ppad_opt.plans import read_plans
+from refine import RefineConfig, RefineConfigError, RefineInput, make_refiner
+from refine.backends.nlp_refiner import NlpRefiner
+from refine.backends.qpsolvers_backend import QpsolversRefiner
+from refine.solver import Refiner
+
+CONFIG = Path(__file__).resolve().parents[2] / "configs" / "refine.yaml"
+
+
+@pytest.fixture(scope="module")
+def cv_plans(tiny_world: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """(val cache, constant-velocity plans file) of the tiny world."""
+    tmp = tmp_path_factory.mktemp("refine_cli")
+    cache, plans = tmp / "val", tmp / "cv.jsonl"
+    assert main(["convert", "--dataroot", str(tiny_world), "--version", "v1.0-mini",
+                 "--out", str(cache), "--split", "val"]) == 0  # fmt: skip
+    assert main(["plan", "--data", str(cache), "--planner", "constant-velocity",
+                 "--out", str(plans)]) == 0  # fmt: skip
+    return cache, plans
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_refine_gt_obstacles_writes_plans_and_report(cv_plans, tmp_path, capsys):
+    cache, plans = cv_plans
+    out = tmp_path / "refined.jsonl"
+    assert main(["refine", "--plans", str(plans), "--data", str(cache), "--out", str(out),
+                 "--obstacles", "gt", "--config", str(CONFIG)]) == 0  # fmt: skip
+    printed = capsys.readouterr().out
+    assert "median" in printed and "fallback" in printed and str(out) in printed
+    _, raw = read_plans(plans)
+    _, refined = read_plans(out)
+    assert [r.sample_token for r in refined] == [r.sample_token for r in raw]
+    rows = _rows(out.with_suffix(".refine.csv"))
+    assert len(rows) == len(refined)
+    for rec, raw_rec, row in zip(refined, raw, rows, strict=True):
+        assert rec.refine_status is not None and rec.ego_plan_refined.shape == (6, 2)
+        assert row["sample_token"] == rec.sample_token
+        if row["found"] == "1":
+            assert float(row["max_hard_row_violation"]) <= 1e-3
+            assert rec.refine_status == row["status"]
+        else:  # a fallback returns the learned plan unchanged, and says so
+            assert rec.refine_status.startswith("fallback: ")
+            np.testing.assert_array_equal(rec.ego_plan_refined, raw_rec.ego_plan)
+    solved = [r for r in rows if r["found"] == "1"]
+    assert len(solved) >= 0.9 * len(rows)
+    # refinement against GT futures never leaves more SAT overlaps than the raw plan had
+    assert sum(int(r["collision_knots_after"]) > 0 for r in solved) <= sum(
+        int(r["collision_knots_before"]) > 0 for r in solved
+    )
+    assert all(int(r["fcl_hit_knots_after"]) >= 0 for r in solved)
+
+
+def test_two_processes_give_the_same_file(cv_plans, tmp_path):
+    cache, plans = cv_plans
+    one, two = tmp_path / "one.jsonl", tmp_path / "two.jsonl"
+    for out, workers in ((one, "1"), (two, "2")):
+        assert main(["refine", "--plans", str(plans), "--data", str(cache), "--out", str(out),
+                     "--workers", workers, "scp_passes=2"]) == 0  # fmt: skip
+    # same statuses and plans; the floating point state of OSQP's factorisation differs in
+    # the last bits between the first sample of a worker and the same sample later in a file
+    _, a = read_plans(one)
+    _, b = read_plans(two)
+    assert [r.refine_status for r in a] == [r.refine_status for r in b]
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_allclose(x.ego_plan_refined, y.ego_plan_refined, rtol=0, atol=1e-9)
+    keep = ("sample_token", "found", "status", "scp_passes", "collision_knots_after")
+    rows = [
+        [{k: r[k] for k in keep} for r in _rows(p.with_suffix(".refine.csv"))] for p in (one, two)
+    ]
+    assert rows[0] == rows[1]
+
+
+def test_refine_rejects_a_foreign_plans_file_and_bad_overrides(cv_plans, tmp_path, capsys):
+    cache, plans = cv_plans
+    lines = plans.read_text().splitlines()
+    header = json.loads(lines[0])
+    header["dataset"] = "someone-else"
+    bad = tmp_path / "foreign.jsonl"
+    bad.write_text("\n".join([json.dumps(header), *lines[1:]]) + "\n")
+    out = tmp_path / "x.jsonl"
+    assert main(["refine", "--plans", str(bad), "--data", str(cache), "--out", str(out)]) == 2
+    assert not out.exists()
+    assert main(["refine", "--plans", str(plans), "--data", str(cache), "--out", str(out),
+                 "backend=gurobi"]) == 2  # fmt: skip
+    err = capsys.readouterr().err
+    assert "backend" in err and not out.exists()
+
+
+def test_config_file_mirrors_the_defaults(tmp_path):
+    assert load_config(CONFIG, RefineConfig) == RefineConfig()
+    text = CONFIG.read_text()
+    for f in dataclasses.fields(RefineConfig):
+        assert f"\n{f.name}:" in text, f.name
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(text + "max_speeed_mps: 3\n")
+    with pytest.raises(ConfigError, match="max_speeed_mps"):
+        load_config(bad, RefineConfig)
+    with pytest.raises(RefineConfigError, match="scp_passes"):
+        RefineConfig(scp_passes=4)
+
+
+def test_make_refiner_picks_the_backend():
+    assert type(make_refiner(RefineConfig())) is Refiner
+    assert isinstance(make_refiner(RefineConfig(backend="qpsolvers")), QpsolversRefiner)
+    assert isinstance(make_refiner(RefineConfig(backend="nlp")), NlpRefiner)
+
+
+def test_every_backend_brakes_for_a_stopped_car():
+    """5 m/s straight at a car stopped 12 m ahead: every backend stops short of it."""
+    plan = np.stack([np.zeros(6), 2.5 * np.arange(1, 7)], axis=1)
+    car = np.zeros((1, 1, 6, 2))
+    car[..., 1] = 12.0
+    inp = RefineInput(plan_xy=plan, ego_velocity_mps=[0.0, 5.0], agent_xy=car,
+                      agent_yaw_rad=np.full((1, 1, 6), np.pi / 2), agent_size_lw_m=[[4.5, 1.9]],
+                      agent_scores=[[1.0]])  # fmt: skip
+    for backend in ("osqp", "qpsolvers", "nlp"):
+        res = make_refiner(RefineConfig(backend=backend)).refine(inp)
+        assert res.found, (backend, res.fallback_reason)
+        assert res.violations_before.collision_knots > 0
+        assert res.violations_after.collision_knots == 0, backend
+        # the footprint front (LiDAR + 0.5 + 2.042 m) stays behind the car's rear (9.75 m)
+        assert res.xy[:, 1].max() + 0.5 + 4.084 / 2 <= 9.75 + 1e-3, backend
+        assert not res.violations_after.kinematics.any_violation, backend
