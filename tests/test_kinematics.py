@@ -124,4 +124,10 @@ def test_kinematics_module_does_not_import_torch():
     names |= {
         (n.module or "").split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)
     }
-    assert "torch" not in names and names <= {"__future__", "dataclasses", "functools", "numpy", "scipy"}
+    assert "torch" not in names and names <= {
+        "__future__",
+        "dataclasses",
+        "functools",
+        "numpy",
+        "scipy",
+    }
