@@ -42,6 +42,8 @@ qp_solver: osqp # qpsolvers backend: any name in qpsolvers.available_solvers
 eps_abs: 1.0e-04 # [-] OSQP absolute tolerance
 eps_rel: 1.0e-04 # [-] OSQP relative tolerance
 polishing: true # OSQP solution polishing
+osqp_alpha: 1.6 # [-] OSQP over-relaxation (its default; 1.8 saves ~15% iterations on the bench but fails a cold qpsolvers solve in tests/refine/test_backends.py)
+osqp_adaptive_rho_tolerance: 5.0 # [-] OSQP rho update threshold (its default)
 max_iter: 4000 # [-] OSQP iteration cap per pass
 time_limit_s: 0.05 # [s] OSQP time limit per pass (0 = none)
 accept_tolerance: 1.0e-03 # [row units] hard-row violation allowed on accepted results

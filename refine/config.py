@@ -88,6 +88,9 @@ class RefineConfig:
     eps_abs: float = 1e-4  # [-] OSQP absolute tolerance
     eps_rel: float = 1e-4  # [-] OSQP relative tolerance
     polishing: bool = True  # OSQP solution polishing
+    osqp_alpha: float = 1.6  # [-] OSQP over-relaxation (its default; 1.8 saves ~15% iterations
+    # on the bench but fails a cold qpsolvers solve in tests/refine/test_backends.py)
+    osqp_adaptive_rho_tolerance: float = 5.0  # [-] OSQP rho update threshold (its default)
     max_iter: int = 4000  # [-] OSQP iteration cap per pass
     time_limit_s: float = 0.05  # [s] OSQP time limit per pass (0 = none)
     accept_tolerance: float = 1e-3  # [row units] hard-row violation allowed on accepted results
@@ -104,6 +107,8 @@ class RefineConfig:
             "ego_length_m",
             "ego_width_m",
             "eps_abs",
+            "osqp_alpha",
+            "osqp_adaptive_rho_tolerance",
             "accept_tolerance",
             "trust_region_m",
             "activation_radius_m",
@@ -157,6 +162,10 @@ class RefineConfig:
         if not self.row_margin < 0.5:
             raise RefineConfigError(
                 f"RefineConfig.row_margin: expected < 0.5, got {self.row_margin}"
+            )
+        if not 0.0 < self.osqp_alpha < 2.0:
+            raise RefineConfigError(
+                f"RefineConfig.osqp_alpha: expected in (0, 2), got {self.osqp_alpha}"
             )
         if not 1 <= self.scp_passes <= 3:
             raise RefineConfigError(

@@ -58,6 +58,8 @@ def osqp_settings(cfg: RefineConfig) -> dict[str, object]:
         "eps_abs": cfg.eps_abs,
         "eps_rel": cfg.eps_rel,
         "polishing": cfg.polishing,
+        "alpha": cfg.osqp_alpha,
+        "adaptive_rho_tolerance": cfg.osqp_adaptive_rho_tolerance,
         "max_iter": cfg.max_iter,
         "time_limit": cfg.time_limit_s if cfg.time_limit_s > 0 else _NO_TIME_LIMIT_S,
         "warm_starting": True,

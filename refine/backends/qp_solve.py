@@ -17,10 +17,9 @@ import scipy.sparse as sp
 
 from refine.config import RefineConfig
 from refine.problem import RefineProblem
+from refine.solver import osqp_settings
 
 __all__ = ["QpSolve", "bare_osqp_solve", "full_hessian", "osqp_settings"]
-
-_NO_TIME_LIMIT_S = 1e10  # [s] OSQP's default time limit: effectively none
 
 
 @dataclass(frozen=True)
@@ -74,19 +73,6 @@ def full_hessian(p_upper: sp.spmatrix) -> sp.csc_matrix:
     """(n, n) symmetric CSC P from its upper triangle (P + P' - diag P)."""
     u = sp.triu(p_upper, format="csc")
     return (u + u.T - sp.diags(u.diagonal())).tocsc()
-
-
-def osqp_settings(cfg: RefineConfig) -> dict[str, float | int | bool]:
-    """The OSQP settings of `cfg` (eps, polishing, max_iter, time_limit; verbose off)."""
-    return {
-        "eps_abs": cfg.eps_abs,
-        "eps_rel": cfg.eps_rel,
-        "polishing": cfg.polishing,
-        "max_iter": cfg.max_iter,
-        # osqp >= 1.0 rejects time_limit <= 0 ("must be positive"); 1e10 s is its "off"
-        "time_limit": cfg.time_limit_s if cfg.time_limit_s > 0 else _NO_TIME_LIMIT_S,
-        "verbose": False,
-    }
 
 
 def bare_osqp_solve(
