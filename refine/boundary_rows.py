@@ -87,36 +87,38 @@ def fill_boundary_rows(
     block[..., 0], block[..., 1], block[..., 2] = 1.0, 0.0, 1.0
     l[rows], u[rows] = -np.inf, np.inf
     active = np.zeros((2, k), dtype=bool)
-    t = np.stack([np.cos(heading), np.sin(heading)], axis=-1)  # (K, 2)
-    n = np.stack([-t[:, 1], t[:, 0]], axis=-1)
-    c = xy_lin + cfg.ego_center_ahead_m * t
+    tx, ty = np.cos(heading), np.sin(heading)  # (K,) tangent; left normal (-ty, tx)
+    c = xy_lin + cfg.ego_center_ahead_m * np.stack([tx, ty], axis=-1)
     reach = cfg.boundary_activation_m + cfg.boundary_margin_m + cfg.ego_half_diagonal_m
     q0, q1, poly = near_segments(*boundary_segments(boundaries), c, reach)
     if q0.shape[0] == 0:
         return active
-    d = q1 - q0
-    tau = np.clip(((c[:, None] - q0[None]) * d[None]).sum(-1) / (d * d).sum(-1), 0.0, 1.0)
-    q = q0[None] + tau[..., None] * d[None]  # (K, G, 2) closest points
-    diff = c[:, None] - q
-    dist = np.linalg.norm(diff, axis=-1)
-    nd = np.stack([-d[:, 1], d[:, 0]], axis=-1) / np.linalg.norm(d, axis=-1, keepdims=True)
-    away = -np.sign((nd[None] * diff).sum(-1))  # normal pointing from c_k to the line
+    dx, dy = q1[:, 0] - q0[:, 0], q1[:, 1] - q0[:, 1]  # (G,)
+    dd = dx * dx + dy * dy
+    rx, ry = c[:, 0:1] - q0[None, :, 0], c[:, 1:2] - q0[None, :, 1]  # (K, G) c_k - q0
+    tau = np.clip((rx * dx + ry * dy) / dd, 0.0, 1.0)
+    qx, qy = q0[:, 0] + tau * dx, q0[:, 1] + tau * dy  # (K, G) closest points
+    ex, ey = c[:, 0:1] - qx, c[:, 1:2] - qy  # (K, G) closest point -> c_k
+    dist = np.sqrt(ex * ex + ey * ey)
+    inv = 1.0 / np.sqrt(dd)
+    ndx, ndy = -dy * inv, dx * inv  # (G,) unit segment normal
+    away = -np.sign(ndx * ex + ndy * ey)  # normal pointing from c_k to the line
     away = np.where(away == 0, 1.0, away)
     cross = segment_crossings(c, q0, q1)  # (K-1, G)
-    per_poly = np.zeros((k - 1, int(poly.max()) + 1), dtype=np.int64)
-    np.add.at(per_poly.T, poly, cross.T.astype(np.int64))
-    odd = np.vstack([np.zeros((1, per_poly.shape[1]), bool), np.cumsum(per_poly, 0) % 2 == 1])
-    odd = odd[:, poly]  # (K, G)
-    g_near = diff / np.maximum(dist, 1e-9)[..., None]
-    g = np.where((odd | (dist < 1e-6))[..., None], away[..., None] * nd[None], g_near)
-    gt = (g * t[:, None]).sum(-1)
-    r = 0.5 * cfg.ego_length_m * np.abs(gt) + 0.5 * cfg.ego_width_m * np.abs(
-        (g * n[:, None]).sum(-1)
-    )
-    gq = (g * q).sum(-1)
-    sep = (g * c[:, None]).sum(-1) - gq - r - cfg.boundary_margin_m
+    onehot = (poly[:, None] == np.arange(int(poly.max()) + 1)[None]).astype(np.int64)  # (G, B)
+    per_poly = np.cumsum(cross.astype(np.int64) @ onehot, axis=0) % 2 == 1  # (K-1, B)
+    odd = np.vstack([np.zeros((1, onehot.shape[1]), bool), per_poly])[:, poly]  # (K, G)
+    flip = odd | (dist < 1e-6)
+    safe = np.maximum(dist, 1e-9)
+    gx = np.where(flip, away * ndx, ex / safe)
+    gy = np.where(flip, away * ndy, ey / safe)
+    gt = gx * tx[:, None] + gy * ty[:, None]
+    gn = -gx * ty[:, None] + gy * tx[:, None]
+    r = 0.5 * cfg.ego_length_m * np.abs(gt) + 0.5 * cfg.ego_width_m * np.abs(gn)
+    gq = gx * qx + gy * qy
+    sep = gx * c[:, 0:1] + gy * c[:, 1:2] - gq - r - cfg.boundary_margin_m
     bound = gq + r + cfg.boundary_margin_m - cfg.ego_center_ahead_m * gt
-    left = ((q - c[:, None]) * n[:, None]).sum(-1) > 0  # (K, G)
+    left = (qx - c[:, 0:1]) * -ty[:, None] + (qy - c[:, 1:2]) * tx[:, None] > 0  # (K, G)
     kk = np.arange(k)
     for side, mask in enumerate((left, ~left)):
         s_side = np.where(mask, sep, np.inf)
@@ -125,8 +127,8 @@ def fill_boundary_rows(
         act = np.isfinite(sel) & (sel < cfg.boundary_activation_m)
         act[0] = False
         active[side] = act
-        block[side, :, 0] = np.where(act[1:], g[kk, j, 0][1:], 1.0)
-        block[side, :, 1] = np.where(act[1:], g[kk, j, 1][1:], 0.0)
+        block[side, :, 0] = np.where(act[1:], gx[kk, j][1:], 1.0)
+        block[side, :, 1] = np.where(act[1:], gy[kk, j][1:], 0.0)
         start = rows.start + side * (k - 1)
         l[start : start + k - 1] = np.where(act[1:], bound[kk, j][1:], -np.inf)
     return active
