@@ -35,6 +35,7 @@ swerve_max_m: 1.0 # [m] largest push per knot to pass an agent on another side (
 boundary_margin_m: 0.2 # [m] clearance of the footprint from a boundary (ours)
 boundary_activation_m: 3.0 # [m] a boundary row is active this close (ours)
 scp_passes: 3 # [-] 1..3 QP solves, re-linearised around the last solution; stops at the first answer that passes the checks (most samples need one)
+stop_freeze_speed_mps: 1.5 # [m/s] passes >= 2: the final knots slower than this keep one heading (a stopping car moves straight; at low speed kappa = a_lat / v^2)
 scp_speed_factor: 0.7 # [-] passes >= 2 bound lateral rows at this fraction of min(previous answer's, learned plan's) speed: curvature = a_lat / v^2 if it brakes further
 trust_region_m: 2.0 # [m] |p_k - p_lin_k| per axis on passes after the first
 backend: osqp # "osqp" (persistent OSQP, the fast path) | "qpsolvers" | "nlp"

@@ -76,6 +76,8 @@ class RefineConfig:
     # --- sequential convex programming
     scp_passes: int = 3  # [-] 1..3 QP solves, re-linearised around the last solution; stops
     # at the first answer that passes the checks (most samples need one)
+    stop_freeze_speed_mps: float = 1.5  # [m/s] passes >= 2: the final knots slower than this
+    # keep one heading (a stopping car moves straight; at low speed kappa = a_lat / v^2)
     scp_speed_factor: float = 0.7  # [-] passes >= 2 bound lateral rows at this fraction of
     # min(previous answer's, learned plan's) speed: curvature = a_lat / v^2 if it brakes further
     trust_region_m: float = 2.0  # [m] |p_k - p_lin_k| per axis on passes after the first
@@ -126,6 +128,7 @@ class RefineConfig:
             "w_accel",
             "w_slack_linear",
             "w_initial_jerk_slack",
+            "stop_freeze_speed_mps",
             "collision_margin_m",
             "swerve_max_m",
             "boundary_margin_m",

@@ -63,12 +63,13 @@ def fill_kinematic_rows(
     heading: np.ndarray,
     speed_lin: np.ndarray,
     cfg: RefineConfig,
-    cone: bool = True,
+    cone: np.ndarray | None = None,
 ) -> None:
     """Fill the speed / accel / jerk rows' coefficients (A data `coo`) and bounds (l, u).
 
     heading: (K,) [rad] linearisation heading; speed_lin: (K,) [m/s] linearisation speed;
-    cone: whether the heading-cone rows are active (not on the first pass: the learned plan's
+    cone: (K,) [rad] the heading-cone half angle per knot (0: the velocity keeps the
+    linearisation heading exactly), or None: no cone rows (the first pass: the learned plan's
     own heading may be impossible to follow, e.g. a sideways jump).
     """
     lim = cfg.limits
@@ -77,7 +78,7 @@ def fill_kinematic_rows(
     layout.A_block(coo, "speed")[:] = t
     layout.A_block(coo, "lon_accel")[:] = t
     layout.A_block(coo, "lat_accel")[:] = n
-    c = math.tan(cfg.max_heading_deviation_rad)
+    c = np.tan(cfg.max_heading_deviation_rad if cone is None else cone[1:])[..., None]
     layout.A_block(coo, "heading")[:] = np.concatenate([n - c * t, -n - c * t])
     rows = layout.rows
     scale = 1.0 - cfg.row_margin
@@ -86,7 +87,7 @@ def fill_kinematic_rows(
     u[rows["lon_accel"]] = scale * lim.max_accel_mps2
     b = lateral_accel_bound(speed_lin[1:], cfg)
     l[rows["lat_accel"]], u[rows["lat_accel"]] = -b, b
-    l[rows["heading"]], u[rows["heading"]] = -np.inf, 0.0 if cone else np.inf
+    l[rows["heading"]], u[rows["heading"]] = -np.inf, np.inf if cone is None else 0.0
     j = scale * lim.max_jerk_mps3 * math.cos(math.pi / 8)
     for fam in ("jerk0", "jerk"):
         l[rows[fam]], u[rows[fam]] = -j, j

@@ -36,6 +36,7 @@ __all__ = [
     "build_problem",
     "prepare_sample",
     "relinearise",
+    "stopping_tail",
 ]
 
 
@@ -164,9 +165,35 @@ def _constant_rows(layout: ProblemLayout, dt: float) -> tuple[np.ndarray, np.nda
     return coo, l, u
 
 
+def stopping_tail(
+    heading: np.ndarray, speed_lin: np.ndarray, cfg: RefineConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """Linearisation heading (K,) [rad] and heading-cone half angles (K,) [rad] for SCP passes.
+
+    The final stretch of knots where the linearisation is slower than
+    cfg.stop_freeze_speed_mps (the car is stopping) keeps the heading of the knot before it,
+    with a cone of 0: the velocity may not turn there. At low speed any lateral acceleration
+    is a large curvature (kappa = a_lat / v^2), which the linearised lateral rows cannot see
+    when the answer brakes harder than its linearisation; a stopping car moves straight.
+    Elsewhere the cone is cfg.max_heading_deviation_rad. Knot 0 never belongs to the tail.
+    """
+    k = heading.shape[0]
+    cone = np.full(k, cfg.max_heading_deviation_rad)
+    slow = speed_lin < cfg.stop_freeze_speed_mps
+    fast = np.nonzero(~slow)[0]
+    first = max(int(fast[-1]) + 1 if fast.size else 1, 1)  # first knot of the slow tail
+    if first >= k:
+        return heading, cone
+    heading = heading.copy()
+    heading[first:] = heading[first - 1]
+    cone[first:] = 0.0
+    return heading, cone
+
+
 def relinearise(prep: PreparedSample, linearisation: Linearisation | None = None) -> RefineProblem:
     """The QP of a prepared sample, rows linearised at `linearisation` (None: the reference)."""
     cfg, layout, ref, inp = prep.cfg, prep.layout, prep.reference, prep.inp
+    cone: np.ndarray | None = None
     if linearisation is None:
         linearisation = Linearisation(ref.xy, ref.velocity, trust_region=False)
         heading = ref.heading
@@ -176,13 +203,14 @@ def relinearise(prep: PreparedSample, linearisation: Linearisation | None = None
         # the next answer may brake further: bound its lateral rows at a lower speed
         speed_lin = np.hypot(linearisation.velocity[:, 0], linearisation.velocity[:, 1])
         speed = cfg.scp_speed_factor * np.minimum(speed_lin, ref.speed)
+        heading, cone = stopping_tail(heading, speed_lin, cfg)
     coo0, l0, u0 = _constant_rows(layout, cfg.knot_dt_s)
     coo, l, u = coo0.copy(), l0.copy(), u0.copy()  # noqa: E741
     constant_kinematic_entries(coo, layout, cfg)
     a0 = initial_accel(inp, cfg)
     init = np.array([0.0, 0.0, inp.ego_velocity_mps[0], inp.ego_velocity_mps[1], a0[0], a0[1]])
     l[layout.rows["initial"]] = u[layout.rows["initial"]] = init[[0, 2, 4, 1, 3, 5]]
-    fill_kinematic_rows(coo, l, u, layout, heading, speed, cfg, cone=linearisation.trust_region)
+    fill_kinematic_rows(coo, l, u, layout, heading, speed, cfg, cone=cone)
     if linearisation.trust_region:
         tr = layout.rows["trust"]
         centre = np.concatenate([linearisation.xy[1:, 0], linearisation.xy[1:, 1]])

@@ -7,11 +7,13 @@ Per sample (REFINE.md, research §2.6):
    around the last accepted solution with the trust region |p_k - p_lin,k| <= trust_region_m,
    warm-started. The loop stops early once a solution passes the independent checks
    (`refine/checks.py`: no kinematic excess, no predicted-agent overlap, no boundary crossing);
-3. a pass is accepted when OSQP says "solved" or "solved inaccurate", its solution is finite
+3. OSQP's tolerances are relative; when a "solved" answer still violates a hard row by more
+   than cfg.accept_tolerance, the solve continues once with eps / 10 from where it stopped;
+4. a pass is accepted when OSQP says "solved" or "solved inaccurate", its solution is finite
    and violates no hard row by more than cfg.accept_tolerance (recomputed from the matrices),
    and, for "solved inaccurate" only, it overlaps predicted agents at no more knots than the
    learned plan does;
-4. the last accepted pass is returned; when pass 1 is not accepted the learned plan comes back
+5. the last accepted pass is returned; when pass 1 is not accepted the learned plan comes back
    unchanged (`found=False`) with OSQP's status and the reason.
 
 One `osqp.OSQP` is set up per sparsity pattern (which depends on the config only) and then
@@ -131,7 +133,18 @@ class Refiner:
         res = self._solver.solve(raise_error=False)
         info = res.info
         z = np.asarray(res.x, dtype=np.float64)
-        return z, str(info.status), int(info.status_val), int(info.iter)
+        iters = int(info.iter)
+        if info.status_val in (1, 2) and np.isfinite(z).all():
+            worst = prob.max_hard_row_violation(z)
+            if worst > self.cfg.accept_tolerance:  # tolerances met, rows not: tighten once
+                eps = 0.1 * self.cfg.eps_abs, 0.1 * self.cfg.eps_rel
+                self._solver.update_settings(eps_abs=eps[0], eps_rel=eps[1])
+                res = self._solver.solve(raise_error=False)  # continues from the last iterate
+                self._solver.update_settings(eps_abs=self.cfg.eps_abs, eps_rel=self.cfg.eps_rel)
+                info = res.info
+                z = np.asarray(res.x, dtype=np.float64)
+                iters += int(info.iter)
+        return z, str(info.status), int(info.status_val), iters
 
     def _check_pass(
         self,
