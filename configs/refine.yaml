@@ -40,11 +40,11 @@ scp_speed_factor: 0.7 # [-] passes >= 2 bound lateral rows at this fraction of m
 trust_region_m: 2.0 # [m] |p_k - p_lin_k| per axis on passes after the first
 backend: osqp # "osqp" (persistent OSQP, the fast path) | "qpsolvers" | "nlp"
 qp_solver: osqp # qpsolvers backend: any name in qpsolvers.available_solvers
-eps_abs: 1.0e-04 # [-] OSQP absolute tolerance
-eps_rel: 1.0e-04 # [-] OSQP relative tolerance
+eps_abs: 1.0e-03 # [-] OSQP absolute tolerance (a solve that meets it but misses a hard row by > accept_tolerance continues once with eps / 10)
+eps_rel: 1.0e-03 # [-] OSQP relative tolerance
 polishing: true # OSQP solution polishing
 osqp_alpha: 1.6 # [-] OSQP over-relaxation (its default; 1.8 saves ~15% iterations on the bench but fails a cold qpsolvers solve in tests/refine/test_backends.py)
-osqp_adaptive_rho_tolerance: 5.0 # [-] OSQP rho update threshold (its default)
+osqp_adaptive_rho_tolerance: 2.0 # [-] OSQP rho update threshold (default 5; 2 needs ~20% fewer iterations on the bench problems)
 max_iter: 4000 # [-] OSQP iteration cap per pass
 time_limit_s: 0.05 # [s] OSQP time limit per pass (0 = none)
 accept_tolerance: 1.0e-03 # [row units] hard-row violation allowed on accepted results

@@ -87,12 +87,14 @@ class RefineConfig:
     qp_solver: str = "osqp"  # qpsolvers backend: any name in qpsolvers.available_solvers
 
     # --- OSQP (research §3; tolerances are in unscaled row units, research §5)
-    eps_abs: float = 1e-4  # [-] OSQP absolute tolerance
-    eps_rel: float = 1e-4  # [-] OSQP relative tolerance
+    eps_abs: float = 1e-3  # [-] OSQP absolute tolerance (a solve that meets it but misses a
+    # hard row by > accept_tolerance continues once with eps / 10)
+    eps_rel: float = 1e-3  # [-] OSQP relative tolerance
     polishing: bool = True  # OSQP solution polishing
     osqp_alpha: float = 1.6  # [-] OSQP over-relaxation (its default; 1.8 saves ~15% iterations
     # on the bench but fails a cold qpsolvers solve in tests/refine/test_backends.py)
-    osqp_adaptive_rho_tolerance: float = 5.0  # [-] OSQP rho update threshold (its default)
+    osqp_adaptive_rho_tolerance: float = 2.0  # [-] OSQP rho update threshold (default 5;
+    # 2 needs ~20% fewer iterations on the bench problems)
     max_iter: int = 4000  # [-] OSQP iteration cap per pass
     time_limit_s: float = 0.05  # [s] OSQP time limit per pass (0 = none)
     accept_tolerance: float = 1e-3  # [row units] hard-row violation allowed on accepted results

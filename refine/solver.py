@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import osqp
@@ -46,7 +47,7 @@ from refine.result import (
     ViolationReport,
 )
 
-__all__ = ["Refiner", "osqp_settings"]
+__all__ = ["Refiner", "osqp_settings", "solve_to_rows"]
 
 _NO_TIME_LIMIT_S = 1e10  # OSQP's default: effectively off
 _RHO0 = 0.1  # OSQP's default initial ADMM step; reset per sample (adaptive rho moves it)
@@ -66,6 +67,22 @@ def osqp_settings(cfg: RefineConfig) -> dict[str, object]:
         "time_limit": cfg.time_limit_s if cfg.time_limit_s > 0 else _NO_TIME_LIMIT_S,
         "warm_starting": True,
     }
+
+
+def solve_to_rows(solver: osqp.OSQP, prob: RefineProblem, cfg: RefineConfig) -> tuple[Any, int]:
+    """`solver.solve()`, continued once with eps / 10 from where it stopped when OSQP's
+    (relative) tolerances are met but a hard row is still violated by more than
+    cfg.accept_tolerance. Returns (OSQP's result, iterations of both solves)."""
+    res = solver.solve(raise_error=False)
+    iters = int(res.info.iter)
+    x = np.asarray(res.x, dtype=np.float64)
+    if res.info.status_val in (1, 2) and np.isfinite(x).all():
+        if prob.max_hard_row_violation(x) > cfg.accept_tolerance:
+            solver.update_settings(eps_abs=0.1 * cfg.eps_abs, eps_rel=0.1 * cfg.eps_rel)
+            res = solver.solve(raise_error=False)
+            solver.update_settings(eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel)
+            iters += int(res.info.iter)
+    return res, iters
 
 
 @dataclass(frozen=True)
@@ -130,20 +147,9 @@ class Refiner:
         self._solver.update(q=prob.q, l=prob.l, u=prob.u, Px=prob.P_data, Ax=prob.A_data)
         if self._cold:
             self._solver.warm_start(x=self._reference_start(prob), y=np.zeros(prob.layout.m))
-        res = self._solver.solve(raise_error=False)
+        res, iters = solve_to_rows(self._solver, prob, self.cfg)
         info = res.info
         z = np.asarray(res.x, dtype=np.float64)
-        iters = int(info.iter)
-        if info.status_val in (1, 2) and np.isfinite(z).all():
-            worst = prob.max_hard_row_violation(z)
-            if worst > self.cfg.accept_tolerance:  # tolerances met, rows not: tighten once
-                eps = 0.1 * self.cfg.eps_abs, 0.1 * self.cfg.eps_rel
-                self._solver.update_settings(eps_abs=eps[0], eps_rel=eps[1])
-                res = self._solver.solve(raise_error=False)  # continues from the last iterate
-                self._solver.update_settings(eps_abs=self.cfg.eps_abs, eps_rel=self.cfg.eps_rel)
-                info = res.info
-                z = np.asarray(res.x, dtype=np.float64)
-                iters += int(info.iter)
         return z, str(info.status), int(info.status_val), iters
 
     def _check_pass(

@@ -17,7 +17,7 @@ import scipy.sparse as sp
 
 from refine.config import RefineConfig
 from refine.problem import RefineProblem
-from refine.solver import osqp_settings
+from refine.solver import osqp_settings, solve_to_rows
 
 __all__ = ["QpSolve", "bare_osqp_solve", "full_hessian", "osqp_settings"]
 
@@ -78,8 +78,9 @@ def full_hessian(p_upper: sp.spmatrix) -> sp.csc_matrix:
 def bare_osqp_solve(
     problem: RefineProblem, cfg: RefineConfig, warm_x: np.ndarray | None = None
 ) -> QpSolve:
-    """A fresh `osqp.OSQP` set up with the problem's final matrices and solved once (the
-    bench's "bare osqp" baseline: no problem building, no SCP, no checks). warm_x: (n,)
+    """A fresh `osqp.OSQP` set up with the problem's final matrices and solved once, by the
+    Refiner's own rule (`solve_to_rows`: once more at eps / 10 if a hard row is missed): the
+    bench's "bare osqp" baseline, without problem building, SCP or checks. warm_x: (n,)
     optional primal warm start. Timed from setup to the end of solve."""
     t0 = time.perf_counter()
     s = osqp.OSQP()
@@ -88,9 +89,7 @@ def bare_osqp_solve(
         s.warm_start(x=warm_x)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = s.solve(raise_error=False)
+        res, iters = solve_to_rows(s, problem, cfg)
     dt = time.perf_counter() - t0
     found = res.info.status_val == osqp.SolverStatus.OSQP_SOLVED
-    return QpSolve.from_solution(
-        "osqp", problem, res.x, found, str(res.info.status), int(res.info.iter), dt
-    )
+    return QpSolve.from_solution("osqp", problem, res.x, found, str(res.info.status), iters, dt)

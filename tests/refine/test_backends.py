@@ -92,7 +92,8 @@ def test_bare_osqp_takes_a_warm_start_and_names_itself():
     cold = bare_osqp_solve(problem, CFG)
     warm = bare_osqp_solve(problem, CFG, warm_x=cold.z)
     assert cold.solver == warm.solver == "osqp" and cold.found and warm.found
-    assert warm.objective == pytest.approx(cold.objective, rel=1e-6)
+    # the same optimum to OSQP's own relative tolerance
+    assert warm.objective == pytest.approx(cold.objective, rel=CFG.eps_rel)
 
 
 def test_osqp_settings_without_a_time_limit_are_accepted_by_osqp():
