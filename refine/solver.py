@@ -7,8 +7,9 @@ Per sample (REFINE.md, research §2.6):
    around the last accepted solution with the trust region |p_k - p_lin,k| <= trust_region_m,
    warm-started. The loop stops early once a solution passes the independent checks
    (`refine/checks.py`: no kinematic excess, no predicted-agent overlap, no boundary crossing);
-3. OSQP's tolerances are relative; when a "solved" answer still violates a hard row by more
-   than cfg.accept_tolerance, the solve continues once with eps / 10 from where it stopped;
+3. OSQP's tolerances are relative; when a "solved" answer was not polished, or still
+   violates a hard row by more than cfg.accept_tolerance, the solve continues once with
+   eps / 10 from where it stopped (`solve_to_rows`);
 4. a pass is accepted when OSQP says "solved" or "solved inaccurate", its solution is finite
    and violates no hard row by more than cfg.accept_tolerance (recomputed from the matrices),
    and, for "solved inaccurate" only, it overlaps predicted agents at no more knots than the
@@ -71,13 +72,15 @@ def osqp_settings(cfg: RefineConfig) -> dict[str, object]:
 
 def solve_to_rows(solver: osqp.OSQP, prob: RefineProblem, cfg: RefineConfig) -> tuple[Any, int]:
     """`solver.solve()`, continued once with eps / 10 from where it stopped when OSQP's
-    (relative) tolerances are met but a hard row is still violated by more than
-    cfg.accept_tolerance. Returns (OSQP's result, iterations of both solves)."""
+    (relative) tolerances are met but polishing failed (the answer is only as good as eps) or
+    a hard row is still violated by more than cfg.accept_tolerance. Returns (OSQP's result,
+    iterations of both solves)."""
     res = solver.solve(raise_error=False)
     iters = int(res.info.iter)
     x = np.asarray(res.x, dtype=np.float64)
     if res.info.status_val in (1, 2) and np.isfinite(x).all():
-        if prob.max_hard_row_violation(x) > cfg.accept_tolerance:
+        unpolished = cfg.polishing and res.info.status_polish != 1
+        if unpolished or prob.max_hard_row_violation(x) > cfg.accept_tolerance:
             solver.update_settings(eps_abs=0.1 * cfg.eps_abs, eps_rel=0.1 * cfg.eps_rel)
             res = solver.solve(raise_error=False)
             solver.update_settings(eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel)
