@@ -78,8 +78,10 @@ def agent_overlap(
     centre = footprints.mean(axis=1)  # (K, 2)
     mask = agents.valid & agents.considered[:, :, None]
     mask[:, :, 0] = False
-    d = np.linalg.norm(agents.center - centre[None, None], axis=-1)
-    mask &= d < agents.radius[:, None, None] + cfg.ego_half_diagonal_m
+    dx = agents.center[..., 0] - centre[:, 0]
+    dy = agents.center[..., 1] - centre[:, 1]
+    reach = agents.radius + cfg.ego_half_diagonal_m  # (A,) bounding circles touch
+    mask &= dx * dx + dy * dy < (reach * reach)[:, None, None]
     ai, mi, ki = np.nonzero(mask)
     if ai.size == 0:
         return 0, 0.0

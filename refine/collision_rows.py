@@ -97,19 +97,31 @@ def fill_collision_rows(
     if s == 0 or not (slot_agent >= 0).any():
         return active
     c, yaw, half, valid = slot_boxes(agents, slot_agent, slot_mode)
-    ux = np.stack([np.cos(yaw), np.sin(yaw)], axis=-1)  # (S, K, 2)
-    wx = np.stack([-ux[..., 1], ux[..., 0]], axis=-1)
-    normals = np.stack([ux, -ux, wx, -wx], axis=2)  # (S, K, 4, 2)
-    ext = half[:, [0, 0, 1, 1]][:, None, :]  # (S, 1, 4)
-    t = np.stack([np.cos(heading), np.sin(heading)], axis=-1)  # (K, 2)
-    n = np.stack([-t[:, 1], t[:, 0]], axis=-1)
-    ht = (normals * t[None, :, None]).sum(-1)  # (S, K, 4)
-    hn = (normals * n[None, :, None]).sum(-1)
-    r = 0.5 * cfg.ego_length_m * np.abs(ht) + 0.5 * cfg.ego_width_m * np.abs(hn)
-    hc = (normals * c[:, :, None]).sum(-1)
-    bound = hc + ext + r + cfg.collision_margin_m - cfg.ego_center_ahead_m * ht
-    hp = (normals * xy_lin[None, :, None]).sum(-1)
-    sep = hp - bound  # (S, K, 4)
+    # faces 0..3 = +u, -u, +w, -w with u = (cos yaw, sin yaw), w = (-sin yaw, cos yaw); with
+    # d = yaw - heading, h . t = (cos d, -cos d, -sin d, sin d), h . n = (sin d, -sin d, cos d,
+    # -cos d): everything per face from (S, K) arrays
+    ca, sa = np.cos(yaw), np.sin(yaw)  # (S, K)
+    ct, st = np.cos(heading), np.sin(heading)  # (K,)
+    cd, sd = ca * ct + sa * st, sa * ct - ca * st
+    hl, hw = 0.5 * cfg.ego_length_m, 0.5 * cfg.ego_width_m
+    r_u = hl * np.abs(cd) + hw * np.abs(sd)
+    r_w = hl * np.abs(sd) + hw * np.abs(cd)
+    uc = ca * c[..., 0] + sa * c[..., 1]
+    wc = -sa * c[..., 0] + ca * c[..., 1]
+    up = ca * xy_lin[:, 0] + sa * xy_lin[:, 1]
+    wp = -sa * xy_lin[:, 0] + ca * xy_lin[:, 1]
+    m, ahead = cfg.collision_margin_m, cfg.ego_center_ahead_m
+    el, ew = half[:, :1], half[:, 1:]  # (S, 1)
+    bound = np.stack(
+        [
+            uc + el + r_u + m - ahead * cd,
+            -uc + el + r_u + m + ahead * cd,
+            wc + ew + r_w + m + ahead * sd,
+            -wc + ew + r_w + m - ahead * sd,
+        ],
+        axis=-1,
+    )  # (S, K, 4)
+    sep = np.stack([up, -up, wp, -wp], axis=-1) - bound
     best = sep.argmax(-1)
     overlap = valid & (sep.max(-1) < 0)
     face = best.copy()
@@ -119,13 +131,15 @@ def fill_collision_rows(
         if chosen == entry:  # yielding: the later knots stay on the entry side too
             through = (np.arange(k) >= first) & valid[i] & (best[i] == (entry ^ 1))
             face[i, through] = entry
-    h = np.take_along_axis(normals, face[..., None, None], axis=2)[:, :, 0]  # (S, K, 2)
+    hx = np.choose(face, [ca, -ca, -sa, sa])  # (S, K) the chosen face's outward normal
+    hy = np.choose(face, [sa, -sa, ca, -ca])
     b = np.take_along_axis(bound, face[..., None], axis=2)[..., 0]  # (S, K)
+    t = np.stack([ct, st], axis=-1)  # (K, 2)
     clear = np.linalg.norm(xy_lin + cfg.ego_center_ahead_m * t - c, axis=-1)
     clear = clear - np.hypot(half[:, :1], half[:, 1:]) - cfg.ego_half_diagonal_m
     active = valid & (clear < cfg.activation_radius_m)
     active[:, 0] = False  # knot 0 is pinned
-    block[..., 0] = np.where(active[:, 1:], h[:, 1:, 0], 1.0)
-    block[..., 1] = np.where(active[:, 1:], h[:, 1:, 1], 0.0)
+    block[..., 0] = np.where(active[:, 1:], hx[:, 1:], 1.0)
+    block[..., 1] = np.where(active[:, 1:], hy[:, 1:], 0.0)
     l[rows] = np.where(active[:, 1:], b[:, 1:], -np.inf).reshape(-1)
     return active

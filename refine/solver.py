@@ -147,7 +147,10 @@ class Refiner:
             self._cold = True
         # always through `update` (also right after setup): then the workspace, and so the
         # answer, depend on this problem's data only, to the last bit
-        self._solver.update(q=prob.q, l=prob.l, u=prob.u, Px=prob.P_data, Ax=prob.A_data)
+        if self._cold:  # a new sample: its cost (P, q) is new; SCP passes keep it
+            self._solver.update(q=prob.q, l=prob.l, u=prob.u, Px=prob.P_data, Ax=prob.A_data)
+        else:
+            self._solver.update(l=prob.l, u=prob.u, Ax=prob.A_data)
         if self._cold:
             self._solver.warm_start(x=self._reference_start(prob), y=np.zeros(prob.layout.m))
         res, iters = solve_to_rows(self._solver, prob, self.cfg)
