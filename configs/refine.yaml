@@ -39,6 +39,7 @@ stop_freeze_speed_mps: 1.5 # [m/s] passes >= 2: the final knots slower than this
 scp_speed_factor: 0.7 # [-] passes >= 2 bound lateral rows at this fraction of min(previous answer's, learned plan's) speed: curvature = a_lat / v^2 if it brakes further
 trust_region_m: 2.0 # [m] |p_k - p_lin_k| per axis on passes after the first
 backend: osqp # "osqp" (persistent OSQP, the fast path) | "qpsolvers" | "nlp"
+fcl_report: false # python-fcl discrete + continuous checks of the learned and the returned trajectory in the violation reports (slow: for reports, not the timed path)
 qp_solver: osqp # qpsolvers backend: any name in qpsolvers.available_solvers
 eps_abs: 1.0e-03 # [-] OSQP absolute tolerance (a solve that meets it but misses a hard row by > accept_tolerance continues once with eps / 10)
 eps_rel: 1.0e-03 # [-] OSQP relative tolerance

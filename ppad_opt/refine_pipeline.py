@@ -26,14 +26,10 @@ from ppad_opt.data.cache import Cache
 from ppad_opt.plans import PlanRecord, read_plans, write_plans
 from ppad_opt.plans_validation import validate_plans
 from ppad_opt.types import MapClass, SampleRecord
-from refine.agents import agent_knots
 from refine.config import RefineConfig
-from refine.exact_report import ExactCollisions, exact_collisions
 from refine.factory import make_refiner
 from refine.inputs import RefineInput
-from refine.reference import held_heading, tracking_reference
-from refine.result import RefineResult
-from refine.solver import Refiner
+from refine.result import ExactCollisions, RefineResult
 
 Obstacles = Literal["predicted", "gt"]
 
@@ -124,16 +120,6 @@ REPORT_FIELDS = (
 )  # fmt: skip
 
 
-@dataclass(frozen=True)
-class RefinedSample:
-    """One sample's outcome: the `RefineResult` (without its QP matrices) and the python-fcl
-    checks of the learned plan (`before`) and of what was returned (`after`; None: not finite)."""
-
-    result: RefineResult
-    fcl_before: ExactCollisions | None
-    fcl_after: ExactCollisions | None
-
-
 def _fcl_fields(prefix: str, e: ExactCollisions | None) -> dict[str, object]:
     nan = float("nan")
     return {
@@ -143,8 +129,7 @@ def _fcl_fields(prefix: str, e: ExactCollisions | None) -> dict[str, object]:
     }
 
 
-def _report_row(token: str, s: RefinedSample, plan: np.ndarray) -> dict[str, object]:
-    r = s.result
+def _report_row(token: str, r: RefineResult, plan: np.ndarray) -> dict[str, object]:
     kin_b, kin_a = r.violations_before.kinematics, r.violations_after.kinematics
     shift = float(np.linalg.norm(r.plan_xy - plan, axis=-1).mean())
     return {
@@ -165,8 +150,8 @@ def _report_row(token: str, s: RefinedSample, plan: np.ndarray) -> dict[str, obj
         "collision_knots_after": r.violations_after.collision_knots,
         "boundary_knots_before": r.violations_before.boundary_knots,
         "boundary_knots_after": r.violations_after.boundary_knots,
-        **_fcl_fields("before", s.fcl_before),
-        **_fcl_fields("after", s.fcl_after),
+        **_fcl_fields("before", r.violations_before.exact),
+        **_fcl_fields("after", r.violations_after.exact),
         "l2_shift_m": round(shift, 6),
     }
 
@@ -176,38 +161,22 @@ def _status(r: RefineResult) -> str:
     return r.status if r.found else f"fallback: {r.fallback_reason}"
 
 
-def _refine_one(refiner: Refiner, inp: RefineInput) -> RefinedSample:
-    """Refine `inp`, then check the learned and the returned trajectory with python-fcl."""
-    cfg = refiner.cfg
-    res = refiner.refine(inp)
-    agents = agent_knots(inp, cfg)
-    before = None
-    if inp.is_finite():
-        ref = tracking_reference(inp, cfg)
-        before = exact_collisions(ref.xy, ref.heading, agents, cfg)
-    after = before
-    if res.found:
-        heading = held_heading(res.velocity_mps, np.full(res.t_s.shape, np.pi / 2))
-        after = exact_collisions(res.xy, heading, agents, cfg)
-    return RefinedSample(replace(res, problem=None), before, after)
-
-
-def _refine_chunk(args: tuple[list[RefineInput], RefineConfig]) -> list[RefinedSample]:
-    """One worker's share, with its own persistent solver (warm starts within the chunk)."""
+def _refine_chunk(args: tuple[list[RefineInput], RefineConfig]) -> list[RefineResult]:
+    """One worker's share, with its own persistent solver."""
     inputs, cfg = args
     refiner = make_refiner(cfg)
-    return [_refine_one(refiner, inp) for inp in inputs]
+    return [replace(refiner.refine(inp), problem=None) for inp in inputs]
 
 
 def refine_all(
     inputs: Sequence[RefineInput], cfg: RefineConfig, workers: int = 1, progress: bool = True
-) -> list[RefinedSample]:
+) -> list[RefineResult]:
     """Refine every input, in order; `workers` > 1 splits them into contiguous chunks solved
     by that many processes (spawned; each keeps its own warm-started solver)."""
     if workers <= 1:
         refiner = make_refiner(cfg)
         it = tqdm(inputs, desc="refine", unit="sample", disable=not progress)
-        return [_refine_one(refiner, inp) for inp in it]
+        return [replace(refiner.refine(inp), problem=None) for inp in it]
     import multiprocessing as mp
 
     bounds = np.linspace(0, len(inputs), workers + 1).astype(int)
@@ -234,9 +203,8 @@ def refine_plans(
     tokens = list(cache.tokens)
     inputs = [refine_input(cache.record(i), by_token[t], obstacles) for i, t in enumerate(tokens)]
     t0 = time.perf_counter()
-    samples = refine_all(inputs, cfg, workers=workers, progress=progress)
+    results = refine_all(inputs, replace(cfg, fcl_report=True), workers, progress)
     wall = time.perf_counter() - t0
-    results = [s.result for s in samples]
     refined = [
         replace(by_token[t], ego_plan_refined=r.plan_xy, refine_status=_status(r))
         for t, r in zip(tokens, results, strict=True)
@@ -246,8 +214,8 @@ def refine_plans(
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=REPORT_FIELDS)
     writer.writeheader()
-    for t, smp in zip(tokens, samples, strict=True):
-        writer.writerow(_report_row(t, smp, by_token[t].ego_plan))
+    for t, r in zip(tokens, results, strict=True):
+        writer.writerow(_report_row(t, r, by_token[t].ego_plan))
     report = out.with_suffix(".refine.csv")
     atomic_write_text(report, buf.getvalue())
     ms = np.array([1e3 * r.total_time_s for r in results]) if results else np.zeros(1)

@@ -84,6 +84,8 @@ class RefineConfig:
 
     # --- backend
     backend: str = "osqp"  # "osqp" (persistent OSQP, the fast path) | "qpsolvers" | "nlp"
+    fcl_report: bool = False  # python-fcl discrete + continuous checks of the learned and the
+    # returned trajectory in the violation reports (slow: for reports, not the timed path)
     qp_solver: str = "osqp"  # qpsolvers backend: any name in qpsolvers.available_solvers
 
     # --- OSQP (research §3; tolerances are in unscaled row units, research §5)

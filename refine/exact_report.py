@@ -9,37 +9,16 @@ it runs after the timed solve, in `ppad refine` and `ppad bench refine`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from refine.agents import AgentKnots
 from refine.config import RefineConfig
 from refine.fcl_check import BoxTracks, EgoFootprint, check_trajectory
+from refine.result import ExactCollisions
 
 __all__ = ["ExactCollisions", "agent_tracks", "exact_collisions"]
 
 _DISTANCE_REACH_M = 5.0  # [m] fcl distances are computed for pairs at most this far apart
-
-
-@dataclass(frozen=True)
-class ExactCollisions:
-    """fcl summary of one trajectory (K knots) vs the considered agent boxes.
-
-    hit_knots: knots (of 1..K-1) in contact with some box; swept_intervals: intervals k -> k+1
-    (of the K-1) with a contact during the motion (continuous collision); min_distance_m: [m]
-    the smallest footprint-box distance over knots 1..K-1 (0 = contact; inf: nothing within
-    reach); first_contact_s: [s] first contact time, NaN when collision free.
-    """
-
-    hit_knots: int
-    swept_intervals: int
-    min_distance_m: float
-    first_contact_s: float
-
-    @property
-    def collides(self) -> bool:
-        return self.hit_knots > 0 or self.swept_intervals > 0
 
 
 def agent_tracks(agents: AgentKnots) -> BoxTracks:

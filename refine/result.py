@@ -20,6 +20,7 @@ __all__ = [
     "STATUS_INVALID_INPUT",
     "STATUS_SOLVED",
     "STATUS_SOLVED_INACCURATE",
+    "ExactCollisions",
     "RefineResult",
     "ViolationReport",
 ]
@@ -27,6 +28,26 @@ __all__ = [
 STATUS_SOLVED = "solved"  # OSQP's status string for status_val 1
 STATUS_SOLVED_INACCURATE = "solved inaccurate"  # OSQP's status_val 2
 STATUS_INVALID_INPUT = "invalid_input"  # ours: non-finite plan / ego state, nothing was solved
+
+
+@dataclass(frozen=True)
+class ExactCollisions:
+    """fcl summary of one trajectory (K knots) vs the considered agent boxes.
+
+    hit_knots: knots (of 1..K-1) in contact with some box; swept_intervals: intervals k -> k+1
+    (of the K-1) with a contact during the motion (continuous collision); min_distance_m: [m]
+    the smallest footprint-box distance over knots 1..K-1 (0 = contact; inf: nothing within
+    reach); first_contact_s: [s] first contact time, NaN when collision free.
+    """
+
+    hit_knots: int
+    swept_intervals: int
+    min_distance_m: float
+    first_contact_s: float
+
+    @property
+    def collides(self) -> bool:
+        return self.hit_knots > 0 or self.swept_intervals > 0
 
 
 @dataclass(frozen=True)
@@ -40,12 +61,15 @@ class ViolationReport:
         agent box (modes above the score threshold; SAT, touching is not overlapping).
     max_penetration_m: [m] the largest SAT overlap depth there (0 when none).
     boundary_knots: knots where the ego footprint crosses a road-boundary polyline.
+    exact: the python-fcl checks of the same trajectory (discrete and continuous between
+        knots, `refine/exact_report.py`) when cfg.fcl_report, else None.
     """
 
     kinematics: KinematicReport | None
     collision_knots: int
     max_penetration_m: float
     boundary_knots: int
+    exact: ExactCollisions | None = None
 
     @property
     def collides(self) -> bool:
@@ -85,6 +109,7 @@ class RefineResult:
     max_hard_row_violation: [row units] the largest violation of the accepted QP's hard rows by
         its solution, computed from the matrices (NaN when nothing was solved).
     violations_before / violations_after: the input plan's / the returned trajectory's checks.
+    fcl_time_s: [s] the python-fcl checks (cfg.fcl_report; not in `total_time_s`).
     problem: the `RefineProblem` of the accepted pass (on fallback: of the last pass built;
         None when nothing was built), for benches: `objective` belongs to it.
     """
@@ -108,6 +133,7 @@ class RefineResult:
     violations_after: ViolationReport
     pass_statuses: tuple[str, ...] = ()
     problem: RefineProblem | None = field(default=None, repr=False, compare=False)
+    fcl_time_s: float = 0.0
 
     def __post_init__(self) -> None:
         k = self.t_s.shape[0]

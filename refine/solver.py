@@ -28,19 +28,19 @@ and no difference in the median solve time).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 import osqp
 
 from ppad_opt.kinematics import DenseTrajectory
-from refine.agents import AgentKnots
+from refine.agents import AgentKnots, agent_knots
 from refine.checks import dense_from_states, violation_report
 from refine.config import RefineConfig
 from refine.inputs import RefineInput
 from refine.problem import Linearisation, RefineProblem, prepare_sample, relinearise
-from refine.reference import check_plan_length
+from refine.reference import check_plan_length, held_heading, tracking_reference
 from refine.result import (
     STATUS_INVALID_INPUT,
     STATUS_SOLVED_INACCURATE,
@@ -198,7 +198,32 @@ class Refiner:
         """Refine one plan (module docstring; `RefineResult` for what comes back).
 
         Raises RefineInputError only when inp.plan_xy does not have cfg.num_waypoints rows.
+        With cfg.fcl_report both violation reports also carry the python-fcl checks.
         """
+        res = self._refine(inp)
+        return self._with_fcl(inp, res) if self.cfg.fcl_report else res
+
+    def _with_fcl(self, inp: RefineInput, res: RefineResult) -> RefineResult:
+        """`res` with python-fcl checks of the learned plan and of what is returned."""
+        from refine.exact_report import exact_collisions  # fcl only when asked for
+
+        cfg = self.cfg
+        t0 = time.perf_counter()
+        agents = agent_knots(inp, cfg)
+        before = res.violations_before
+        if inp.is_finite():
+            ref = tracking_reference(inp, cfg)
+            before = replace(before, exact=exact_collisions(ref.xy, ref.heading, agents, cfg))
+        after = before
+        if res.found:
+            heading = held_heading(res.velocity_mps, np.full(res.t_s.shape, np.pi / 2))
+            exact = exact_collisions(res.xy, heading, agents, cfg)
+            after = replace(res.violations_after, exact=exact)
+        fcl_s = time.perf_counter() - t0
+        return replace(res, violations_before=before, violations_after=after, fcl_time_s=fcl_s)
+
+    def _refine(self, inp: RefineInput) -> RefineResult:
+        """The solve itself (`refine` without the optional fcl checks)."""
         cfg = self.cfg
         t0 = time.perf_counter()
         check_plan_length(inp, cfg)

@@ -39,7 +39,7 @@ class NlpRefiner(Refiner):
         super().__init__(cfg)
         self._nlp = NlpSolver(self.cfg, tol=tol, max_iter=max_iter)
 
-    def refine(self, inp: RefineInput) -> RefineResult:
+    def _refine(self, inp: RefineInput) -> RefineResult:
         """Refine one plan with ipopt (`Refiner.refine` for the contract)."""
         cfg = self.cfg
         t0 = time.perf_counter()

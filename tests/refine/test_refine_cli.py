@@ -142,3 +142,23 @@ def test_every_backend_brakes_for_a_stopped_car():
         # the footprint front (LiDAR + 0.5 + 2.042 m) stays behind the car's rear (9.75 m)
         assert res.xy[:, 1].max() + 0.5 + 4.084 / 2 <= 9.75 + 1e-3, backend
         assert not res.violations_after.kinematics.any_violation, backend
+
+
+def test_fcl_report_puts_exact_checks_in_both_violation_reports():
+    """The stopped car 12 m ahead: fcl sees the learned plan hit it and the refined one clear."""
+    plan = np.stack([np.zeros(6), 2.5 * np.arange(1, 7)], axis=1)
+    car = np.zeros((1, 1, 6, 2))
+    car[..., 1] = 12.0
+    inp = RefineInput(plan_xy=plan, ego_velocity_mps=[0.0, 5.0], agent_xy=car,
+                      agent_yaw_rad=np.full((1, 1, 6), np.pi / 2), agent_size_lw_m=[[4.5, 1.9]],
+                      agent_scores=[[1.0]])  # fmt: skip
+    plain = Refiner(RefineConfig()).refine(inp)
+    assert plain.violations_before.exact is None and plain.fcl_time_s == 0.0
+    res = Refiner(RefineConfig(fcl_report=True)).refine(inp)
+    before, after = res.violations_before.exact, res.violations_after.exact
+    assert before is not None and after is not None and res.fcl_time_s > 0
+    assert before.hit_knots == res.violations_before.collision_knots > 0
+    # the footprint front (0.5 + 2.042 m ahead) meets the car's rear (9.75 m) at 7.208 / 5 s
+    assert before.first_contact_s == pytest.approx(7.208 / 5.0, abs=2e-3)
+    assert after.hit_knots == 0 and after.swept_intervals == 0 and after.min_distance_m > 0
+    np.testing.assert_array_equal(res.xy, plain.xy)
