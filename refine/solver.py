@@ -200,7 +200,16 @@ class Refiner:
         Raises RefineInputError only when inp.plan_xy does not have cfg.num_waypoints rows.
         With cfg.fcl_report both violation reports also carry the python-fcl checks.
         """
-        res = self._refine(inp)
+        check_plan_length(inp, self.cfg)
+        self._start_sample()
+        if not inp.is_finite():
+            empty = ViolationReport(None, 0, 0.0, 0)
+            reason = "plan_xy / ego state not finite"
+            res = self._fallback(
+                inp, None, STATUS_INVALID_INPUT, reason, empty, (), 0, 0, 0.0, 0.0, None
+            )
+        else:
+            res = self._refine(inp)
         return self._with_fcl(inp, res) if self.cfg.fcl_report else res
 
     def _with_fcl(self, inp: RefineInput, res: RefineResult) -> RefineResult:
@@ -223,26 +232,10 @@ class Refiner:
         return replace(res, violations_before=before, violations_after=after, fcl_time_s=fcl_s)
 
     def _refine(self, inp: RefineInput) -> RefineResult:
-        """The solve itself (`refine` without the optional fcl checks)."""
+        """The solve of a finite input of the right length (`refine` without the checks of
+        the input and the optional fcl checks)."""
         cfg = self.cfg
         t0 = time.perf_counter()
-        check_plan_length(inp, cfg)
-        self._start_sample()
-        if not inp.is_finite():
-            empty = ViolationReport(None, 0, 0.0, 0)
-            return self._fallback(
-                inp,
-                None,
-                STATUS_INVALID_INPUT,
-                "plan_xy / ego state not finite",
-                empty,
-                (),
-                0,
-                0,
-                time.perf_counter() - t0,
-                0.0,
-                None,
-            )
         prep = prepare_sample(inp, cfg)
         before = violation_report(prep.reference, prep.agents, inp.boundaries_xy, cfg)
         build_s, solve_s = time.perf_counter() - t0, 0.0

@@ -19,8 +19,7 @@ from refine.checks import dense_from_states, violation_report
 from refine.config import RefineConfig
 from refine.inputs import RefineInput
 from refine.problem import prepare_sample, relinearise
-from refine.reference import check_plan_length
-from refine.result import STATUS_INVALID_INPUT, RefineResult, ViolationReport
+from refine.result import RefineResult
 from refine.solver import Refiner
 
 __all__ = ["NlpRefiner"]
@@ -43,22 +42,6 @@ class NlpRefiner(Refiner):
         """Refine one plan with ipopt (`Refiner.refine` for the contract)."""
         cfg = self.cfg
         t0 = time.perf_counter()
-        check_plan_length(inp, cfg)
-        if not inp.is_finite():
-            empty = ViolationReport(None, 0, 0.0, 0)
-            return self._fallback(
-                inp,
-                None,
-                STATUS_INVALID_INPUT,
-                "plan_xy / ego state not finite",
-                empty,
-                (),
-                0,
-                0,
-                time.perf_counter() - t0,
-                0.0,
-                None,
-            )
         prep = prepare_sample(inp, cfg)
         before = violation_report(prep.reference, prep.agents, inp.boundaries_xy, cfg)
         prob = relinearise(prep, None)

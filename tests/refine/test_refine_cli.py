@@ -16,10 +16,11 @@ import pytest
 from ppad_opt.cli import main
 from ppad_opt.config import ConfigError, load_config
 from ppad_opt.plans import read_plans
-from refine import RefineConfig, RefineConfigError, RefineInput, make_refiner
+from refine import RefineConfig, RefineConfigError, make_refiner
 from refine.backends.nlp_refiner import NlpRefiner
 from refine.backends.qpsolvers_backend import QpsolversRefiner
 from refine.solver import Refiner
+from tests.refine import scenes
 
 CONFIG = Path(__file__).resolve().parents[2] / "configs" / "refine.yaml"
 
@@ -128,12 +129,7 @@ def test_make_refiner_picks_the_backend():
 
 def test_every_backend_brakes_for_a_stopped_car():
     """5 m/s straight at a car stopped 12 m ahead: every backend stops short of it."""
-    plan = np.stack([np.zeros(6), 2.5 * np.arange(1, 7)], axis=1)
-    car = np.zeros((1, 1, 6, 2))
-    car[..., 1] = 12.0
-    inp = RefineInput(plan_xy=plan, ego_velocity_mps=[0.0, 5.0], agent_xy=car,
-                      agent_yaw_rad=np.full((1, 1, 6), np.pi / 2), agent_size_lw_m=[[4.5, 1.9]],
-                      agent_scores=[[1.0]])  # fmt: skip
+    inp = scenes.stopped_car_12m_plan_5mps()  # car 4.5 m long: its rear at 9.75 m
     for backend in ("osqp", "qpsolvers", "nlp"):
         res = make_refiner(RefineConfig(backend=backend)).refine(inp)
         assert res.found, (backend, res.fallback_reason)
@@ -146,12 +142,7 @@ def test_every_backend_brakes_for_a_stopped_car():
 
 def test_fcl_report_puts_exact_checks_in_both_violation_reports():
     """The stopped car 12 m ahead: fcl sees the learned plan hit it and the refined one clear."""
-    plan = np.stack([np.zeros(6), 2.5 * np.arange(1, 7)], axis=1)
-    car = np.zeros((1, 1, 6, 2))
-    car[..., 1] = 12.0
-    inp = RefineInput(plan_xy=plan, ego_velocity_mps=[0.0, 5.0], agent_xy=car,
-                      agent_yaw_rad=np.full((1, 1, 6), np.pi / 2), agent_size_lw_m=[[4.5, 1.9]],
-                      agent_scores=[[1.0]])  # fmt: skip
+    inp = scenes.stopped_car_12m_plan_5mps()  # car 4.5 m long: its rear at 9.75 m
     plain = Refiner(RefineConfig()).refine(inp)
     assert plain.violations_before.exact is None and plain.fcl_time_s == 0.0
     res = Refiner(RefineConfig(fcl_report=True)).refine(inp)
