@@ -24,10 +24,18 @@ import numpy as np
 from refine.config import RefineConfig
 from refine.layout import ProblemLayout
 
-__all__ = ["boundary_segments", "fill_boundary_rows", "near_segments", "segment_crossings"]
+__all__ = [
+    "Segments",
+    "boundary_segments",
+    "fill_boundary_rows",
+    "near_segments",
+    "segment_crossings",
+]
+
+Segments = tuple[np.ndarray, np.ndarray, np.ndarray]  # start (G, 2), end (G, 2), polyline (G,)
 
 
-def boundary_segments(boundaries: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def boundary_segments(boundaries: np.ndarray) -> Segments:
     """Finite, non-degenerate segments of polylines (B, P, 2) [m]: start (G, 2), end (G, 2),
     polyline index (G,)."""
     b, p = boundaries.shape[:2]
@@ -72,14 +80,15 @@ def fill_boundary_rows(
     l: np.ndarray,  # noqa: E741
     u: np.ndarray,
     layout: ProblemLayout,
-    boundaries: np.ndarray,
+    segments: Segments,
     xy_lin: np.ndarray,
     heading: np.ndarray,
     cfg: RefineConfig,
 ) -> np.ndarray:
     """Fill the boundary rows (module docstring); returns (2, K) bool active (left, right).
 
-    boundaries: (B, P, 2) [m]; xy_lin: (K, 2) [m]; heading: (K,) [rad] (linearisation).
+    segments: the finite boundary segments (`boundary_segments`, `RefineInput.boundary_segments`);
+    xy_lin: (K, 2) [m]; heading: (K,) [rad] (linearisation).
     """
     k = layout.num_knots
     rows = layout.rows["boundary"]
@@ -90,7 +99,7 @@ def fill_boundary_rows(
     tx, ty = np.cos(heading), np.sin(heading)  # (K,) tangent; left normal (-ty, tx)
     c = xy_lin + cfg.ego_center_ahead_m * np.stack([tx, ty], axis=-1)
     reach = cfg.boundary_activation_m + cfg.boundary_margin_m + cfg.ego_half_diagonal_m
-    q0, q1, poly = near_segments(*boundary_segments(boundaries), c, reach)
+    q0, q1, poly = near_segments(*segments, c, reach)
     if q0.shape[0] == 0:
         return active
     dx, dy = q1[:, 0] - q0[:, 0], q1[:, 1] - q0[:, 1]  # (G,)

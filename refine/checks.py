@@ -14,7 +14,7 @@ import numpy as np
 from ppad_opt.kinematics import MIN_SPEED_FOR_HEADING_MPS, DenseTrajectory, check_kinematics
 from ppad_opt.metrics.collision import rect_corners, sat_overlap
 from refine.agents import AgentKnots
-from refine.boundary_rows import boundary_segments, near_segments
+from refine.boundary_rows import Segments, near_segments
 from refine.config import RefineConfig
 from refine.reference import held_heading
 from refine.result import ViolationReport
@@ -98,11 +98,11 @@ def agent_overlap(
     return int(np.unique(ki[hit]).size), float(depth[hit].max())
 
 
-def boundary_crossing_knots(footprints: np.ndarray, boundaries: np.ndarray) -> int:
-    """Knots among 1..K-1 where a footprint (K, 4, 2) meets a boundary segment of polylines
-    (B, P, 2) (separating-axis test on the footprint's two axes and the segment normal)."""
+def boundary_crossing_knots(footprints: np.ndarray, segments: Segments) -> int:
+    """Knots among 1..K-1 where a footprint (K, 4, 2) meets one of the boundary `segments`
+    (separating-axis test on the footprint's two axes and the segment normal)."""
     fp = footprints[1:]  # (K-1, 4, 2)
-    q0, q1, _ = near_segments(*boundary_segments(boundaries), fp.reshape(-1, 2), 0.0)
+    q0, q1, _ = near_segments(*segments, fp.reshape(-1, 2), 0.0)
     if q0.shape[0] == 0:
         return 0
     e1 = fp[:, 1] - fp[:, 0]
@@ -124,13 +124,14 @@ def boundary_crossing_knots(footprints: np.ndarray, boundaries: np.ndarray) -> i
 def violation_report(
     dense: DenseTrajectory | None,
     agents: AgentKnots,
-    boundaries: np.ndarray,
+    segments: Segments,
     cfg: RefineConfig,
 ) -> ViolationReport:
-    """The checks of a trajectory at the knots (None or non-finite: kinematics None, 0 counts)."""
+    """The checks of a trajectory at the knots against `agents` and the boundary `segments`
+    (`RefineInput.boundary_segments`); None or non-finite: kinematics None, 0 counts."""
     if dense is None or not (np.isfinite(dense.xy).all() and np.isfinite(dense.velocity).all()):
         return ViolationReport(None, 0, 0.0, 0)
     kin = check_kinematics(dense, cfg.limits)
     fp = ego_footprints(dense.xy, dense.heading, cfg)
     knots, depth = agent_overlap(fp, agents, cfg)
-    return ViolationReport(kin, knots, depth, boundary_crossing_knots(fp, boundaries))
+    return ViolationReport(kin, knots, depth, boundary_crossing_knots(fp, segments))

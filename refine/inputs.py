@@ -13,10 +13,12 @@ CCW from +x, times [s]. The split between errors and fallbacks:
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from refine.boundary_rows import Segments, boundary_segments
 from refine.exceptions import RefineInputError
 
 __all__ = ["RefineInput"]
@@ -124,6 +126,12 @@ class RefineInput:
     def num_modes(self) -> int:
         """M: forecast modes per agent."""
         return int(self.agent_xy.shape[1])
+
+    @functools.cached_property
+    def boundary_segments(self) -> Segments:
+        """The finite, non-degenerate segments of boundaries_xy: start (G, 2), end (G, 2),
+        polyline index (G,) [m] (computed once; every SCP pass and check reuses them)."""
+        return boundary_segments(self.boundaries_xy)
 
     def is_finite(self) -> bool:
         """Whether the plan and the ego state are finite (else the refiner falls back)."""

@@ -45,9 +45,9 @@ def lateral_accel_bound(speed_lin: np.ndarray, cfg: RefineConfig) -> np.ndarray:
     return np.maximum(b, cfg.lat_accel_floor_mps2)
 
 
-def constant_kinematic_entries(coo: np.ndarray, layout: ProblemLayout, cfg: RefineConfig) -> None:
-    """Write the sample-independent jerk-row coefficients into `coo` (A data, COO order)."""
-    dt = cfg.knot_dt_s
+def constant_kinematic_entries(coo: np.ndarray, layout: ProblemLayout, dt: float) -> None:
+    """Write the sample-independent jerk-row coefficients into `coo` (A data, COO order) for
+    knots dt [s] apart."""
     d = JERK_DIRECTIONS  # (4, 2)
     # columns: a_x,k+1, a_x,k, a_y,k+1, a_y,k (, e_x, e_y)
     coef = np.stack([d[:, 0] / dt, -d[:, 0] / dt, d[:, 1] / dt, -d[:, 1] / dt], axis=1)

@@ -154,6 +154,7 @@ def _constant_rows(layout: ProblemLayout, dt: float) -> tuple[np.ndarray, np.nda
     pos[:] = [1.0, -1.0, -dt, -(dt**2) / 3.0, -(dt**2) / 6.0]
     vel = layout.A_block(coo, "dyn_vel")  # v_{k+1}, v_k, a_k, a_{k+1}
     vel[:] = [1.0, -1.0, -dt / 2.0, -dt / 2.0]
+    constant_kinematic_entries(coo, layout, dt)
     layout.A_block(coo, "trust")[:] = 1.0
     layout.A_block(coo, "slack")[:] = 1.0
     rows = layout.rows
@@ -206,7 +207,6 @@ def relinearise(prep: PreparedSample, linearisation: Linearisation | None = None
         heading, cone = stopping_tail(heading, speed_lin, cfg)
     coo0, l0, u0 = _constant_rows(layout, cfg.knot_dt_s)
     coo, l, u = coo0.copy(), l0.copy(), u0.copy()  # noqa: E741
-    constant_kinematic_entries(coo, layout, cfg)
     a0 = initial_accel(inp, cfg)
     init = np.array([0.0, 0.0, inp.ego_velocity_mps[0], inp.ego_velocity_mps[1], a0[0], a0[1]])
     l[layout.rows["initial"]] = u[layout.rows["initial"]] = init[[0, 2, 4, 1, 3, 5]]
@@ -227,7 +227,9 @@ def relinearise(prep: PreparedSample, linearisation: Linearisation | None = None
         heading,
         cfg,
     )
-    bnd = fill_boundary_rows(coo, l, u, layout, inp.boundaries_xy, linearisation.xy, heading, cfg)
+    bnd = fill_boundary_rows(
+        coo, l, u, layout, inp.boundary_segments, linearisation.xy, heading, cfg
+    )
     return RefineProblem(
         P_data=prep.P_data,
         q=prep.q,

@@ -184,7 +184,7 @@ class Refiner:
             )
         lay = prob.layout
         dense = dense_from_states(z[lay.p].T, z[lay.v].T, z[lay.a].T, self.cfg.knot_dt_s)
-        report = violation_report(dense, agents, inp.boundaries_xy, self.cfg)
+        report = violation_report(dense, agents, inp.boundary_segments, self.cfg)
         if status == STATUS_SOLVED_INACCURATE and report.collision_knots > before.collision_knots:
             return None, (
                 f"osqp status {status!r}: overlaps predicted agents at "
@@ -237,7 +237,7 @@ class Refiner:
         cfg = self.cfg
         t0 = time.perf_counter()
         prep = prepare_sample(inp, cfg)
-        before = violation_report(prep.reference, prep.agents, inp.boundaries_xy, cfg)
+        before = violation_report(prep.reference, prep.agents, inp.boundary_segments, cfg)
         build_s, solve_s = time.perf_counter() - t0, 0.0
         lin: Linearisation | None = None
         accepted: _Pass | None = None

@@ -43,7 +43,7 @@ class NlpRefiner(Refiner):
         cfg = self.cfg
         t0 = time.perf_counter()
         prep = prepare_sample(inp, cfg)
-        before = violation_report(prep.reference, prep.agents, inp.boundaries_xy, cfg)
+        before = violation_report(prep.reference, prep.agents, inp.boundary_segments, cfg)
         prob = relinearise(prep, None)
         build_s = time.perf_counter() - t0
         sol = self._nlp.solve(prob, inp.ego_accel_mps2)
@@ -63,7 +63,7 @@ class NlpRefiner(Refiner):
                 prob,
             )
         dense = dense_from_states(sol.xy, sol.velocity, sol.accel, cfg.knot_dt_s)
-        report = violation_report(dense, prep.agents, inp.boundaries_xy, cfg)
+        report = violation_report(dense, prep.agents, inp.boundary_segments, cfg)
         excess = 0.0 if report.kinematics is None else max(report.kinematics.excess.values())
         if report.kinematics is None or excess > cfg.accept_tolerance:
             why = f"ipopt status {status!r}: a kinematic limit is exceeded by {excess:.3g}"
