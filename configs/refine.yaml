@@ -46,6 +46,6 @@ eps_rel: 1.0e-03 # [-] OSQP relative tolerance
 polishing: true # OSQP solution polishing
 osqp_alpha: 1.6 # [-] OSQP over-relaxation (its default; 1.8 saves ~15% iterations on the bench but fails a cold qpsolvers solve in tests/refine/test_backends.py)
 osqp_adaptive_rho_tolerance: 2.0 # [-] OSQP rho update threshold (default 5; 2 needs ~20% fewer iterations on the bench problems)
-max_iter: 4000 # [-] OSQP iteration cap per pass
-time_limit_s: 0.05 # [s] OSQP time limit per pass (0 = none)
+max_iter: 2000 # [-] OSQP iteration cap per pass (the deterministic limit)
+time_limit_s: 0.0 # [s] OSQP wall-clock limit per pass, 0 = none: a wall-clock limit makes answers depend on the machine's load; set it for real-time use
 accept_tolerance: 1.0e-03 # [row units] hard-row violation allowed on accepted results

@@ -97,8 +97,9 @@ class RefineConfig:
     # on the bench but fails a cold qpsolvers solve in tests/refine/test_backends.py)
     osqp_adaptive_rho_tolerance: float = 2.0  # [-] OSQP rho update threshold (default 5;
     # 2 needs ~20% fewer iterations on the bench problems)
-    max_iter: int = 4000  # [-] OSQP iteration cap per pass
-    time_limit_s: float = 0.05  # [s] OSQP time limit per pass (0 = none)
+    max_iter: int = 2000  # [-] OSQP iteration cap per pass (the deterministic limit)
+    time_limit_s: float = 0.0  # [s] OSQP wall-clock limit per pass, 0 = none: a wall-clock
+    # limit makes answers depend on the machine's load; set it for real-time use
     accept_tolerance: float = 1e-3  # [row units] hard-row violation allowed on accepted results
 
     def __post_init__(self) -> None:

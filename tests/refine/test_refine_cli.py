@@ -153,3 +153,12 @@ def test_fcl_report_puts_exact_checks_in_both_violation_reports():
     assert before.first_contact_s == pytest.approx(7.208 / 5.0, abs=2e-3)
     assert after.hit_knots == 0 and after.swept_intervals == 0 and after.min_distance_m > 0
     np.testing.assert_array_equal(res.xy, plain.xy)
+
+
+def test_a_time_limit_that_cannot_be_met_falls_back_with_its_status():
+    """OSQP's wall-clock limit (off by default: it would make answers load-dependent)."""
+    inp = scenes.stopped_car_12m_plan_5mps()
+    res = Refiner(RefineConfig(time_limit_s=1e-6)).refine(inp)
+    assert not res.found and res.status == "run time limit reached"
+    assert "run time limit reached" in res.fallback_reason
+    np.testing.assert_array_equal(res.plan_xy, inp.plan_xy)
