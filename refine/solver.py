@@ -4,7 +4,8 @@ Per sample (REFINE.md, research §2.6):
 
 1. a plan or ego state with NaN/inf -> fallback, status `STATUS_INVALID_INPUT`;
 2. pass 1: the QP linearised along the learned plan; passes 2..cfg.scp_passes: re-linearised
-   around the last accepted solution with the trust region |p_k - p_lin,k| <= trust_region_m,
+   around the last accepted solution with the trust region |p_k - p_lin,k| <= trust_region_m
+   and the heading cone (its stopping tail keeps one heading: `problem.stopping_tail`),
    warm-started. The loop stops early once a solution passes the independent checks
    (`refine/checks.py`: no kinematic excess, no predicted-agent overlap, no boundary crossing);
 3. OSQP's tolerances are relative; when a "solved" answer was not polished, or still
