@@ -2,6 +2,9 @@
 
 `ppad bench refine`: the refine layer against bare OSQP, qpsolvers and ipopt (refine/bench.py).
 
+`ppad bench model`: the learned network (learned/bench_model.py): deformable attention through
+`grid_sample` against its per-point loop reference.
+
 Timings are wall-clock on this process with OpenCV limited to one thread, so "one core"
 targets are measured as such; machines are noisy, so compare numbers from one run.
 """
@@ -127,6 +130,21 @@ def bench_refine_all(
     )
 
 
+def _bench_model(out: Path) -> int:
+    """`ppad bench model`: the learned network's timings (learned/bench_model.py)."""
+    from dataclasses import asdict
+
+    from learned.bench_model import bench_deformable_attention, format_deformable_bench
+
+    deformable = bench_deformable_attention()
+    print(format_deformable_bench(deformable))
+    out.mkdir(parents=True, exist_ok=True)
+    result = {"deformable_attention": asdict(deformable)}
+    atomic_write_json(out / "bench_model.json", result, indent=2)
+    print(f"results: {out / 'bench_model.json'}")
+    return 0
+
+
 def run_bench(what: str, out: Path, args: argparse.Namespace) -> int:
     samples = getattr(args, "samples", None)
     if what == "refine":
@@ -142,6 +160,8 @@ def run_bench(what: str, out: Path, args: argparse.Namespace) -> int:
         print(format_refine_bench(refined))
         print(f"results: {out / 'bench_refine.json'}, {out / 'bench_refine_samples.csv'}")
         return 0
+    if what == "model":
+        return _bench_model(out)
     if what == "eval":
         res = bench_eval_all(out, args.data, EVAL_TARGET_SAMPLES if samples is None else samples)
         target = EVAL_TARGET_SECONDS * res["samples"] / EVAL_TARGET_SAMPLES

@@ -203,7 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("bench", help="benchmarks, printed as ratios against named baselines")
-    p.add_argument("what", choices=["data", "eval", "refine"])
+    p.add_argument("what", choices=["data", "eval", "model", "refine"])
     p.add_argument("--out", default="out/bench")
     p.add_argument("--scenes", type=int, default=2, help="data: demo-size scenes to generate")
     p.add_argument("--data", type=Path, help="eval/refine: a cache (default: bench preset's val)")
