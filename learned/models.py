@@ -5,6 +5,7 @@ from __future__ import annotations
 from torch import nn
 
 from learned.ego_mlp import EgoMLP
+from learned.ppad_model import PPAD
 from learned.train_config import ModelConfig
 
 __all__ = ["build_model"]
@@ -14,4 +15,6 @@ def build_model(cfg: ModelConfig) -> nn.Module:
     """A freshly initialised model (uses the global torch RNG; seed it first)."""
     if cfg.name == "ego_mlp":
         return EgoMLP(cfg.ego_mlp)
+    if cfg.name == "ppad" and cfg.ppad is not None:
+        return PPAD(cfg.ppad)
     raise ValueError(f"unknown model name {cfg.name!r}")  # unreachable: ModelConfig checks it

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Literal
 
 from learned.ego_mlp import EgoMLPConfig
+from learned.ppad_config import PPADConfig
 from ppad_opt.data.data_config import DataConfig
 
 __all__ = [
@@ -34,10 +35,16 @@ __all__ = [
 
 @dataclass(frozen=True)
 class ModelConfig:
-    """Which model to train (`name`) and the config of each model (only `name`'s is used)."""
+    """Which model to train (`name`) and the config of each model (only `name`'s is used;
+    `ppad` is optional so that other models' YAML files need not spell out its tree)."""
 
-    name: Literal["ego_mlp"] = "ego_mlp"
+    name: Literal["ego_mlp", "ppad"] = "ego_mlp"
     ego_mlp: EgoMLPConfig = field(default_factory=EgoMLPConfig)
+    ppad: PPADConfig | None = None
+
+    def __post_init__(self) -> None:
+        if self.name == "ppad" and self.ppad is None:
+            raise ValueError("ModelConfig: name 'ppad' needs a model.ppad section")
 
 
 @dataclass(frozen=True)

@@ -292,39 +292,27 @@ def from_dict(cls: type[T], data: Mapping[str, Any], source: str = "<dict>") -> 
 # --------------------------------------------------------------------------- overrides
 
 
-def _set(obj: Any, parts: list[str], value: Any, path: str, source: str) -> Any:
-    """Copy of dataclass ``obj`` with the field at dotted ``parts`` set to ``value``."""
-    name, rest = parts[0], parts[1:]
-    cls = type(obj)
-    types_ = _field_types(cls)
-    if name not in types_:
-        raise _unknown_key(cls, name, path, source)
-    key = _join(path, name)
-    current = getattr(obj, name)
-    tp = types_[name]
-    if rest and dataclasses.is_dataclass(current):
-        new = _set(current, rest, value, key, source)
-    elif len(rest) == 1 and isinstance(current, dict) and get_origin(tp) in (dict, Mapping):
-        kt, vt = get_args(tp) or (Any, Any)
-        entry = _join(key, rest[0])
-        new = {**current, _coerce(kt, rest[0], entry, source): _coerce(vt, value, entry, source)}
-    elif rest:
-        raise ConfigError(
-            f"{source}: cannot set '{_join(key, '.'.join(rest))}': '{key}' is "
-            f"{type(current).__name__}, not a config section"
-        )
-    elif isinstance(value, Mapping) and dataclasses.is_dataclass(current):
-        new = current  # a mapping merges into the current section, key by key
+def _merge(tree: dict[str, Any], parts: list[str], value: Any, source: str) -> None:
+    """Set dotted ``parts`` of the plain mapping ``tree`` to ``value``; a mapping value merges
+    into a mapping key by key, and a null section on the way becomes an empty one."""
+    node = tree
+    for i, part in enumerate(parts[:-1]):
+        child = node.get(part)
+        if child is None:
+            child = node[part] = {}
+        elif not isinstance(child, dict):
+            key = ".".join(parts[: i + 1])
+            raise ConfigError(
+                f"{source}: cannot set '{'.'.join(parts)}': '{key}' is "
+                f"{type(child).__name__}, not a config section"
+            )
+        node = child
+    last = parts[-1]
+    if isinstance(value, Mapping) and isinstance(node.get(last), dict):
         for k, v in value.items():
-            new = _set(new, [str(k)], v, key, source)
+            _merge(node[last], [str(k)], v, source)
     else:
-        new = _coerce(tp, value, key, source)
-    try:
-        return dataclasses.replace(obj, **{name: new})
-    except ConfigError:
-        raise
-    except ValueError as exc:
-        raise ConfigError(f"{source}: invalid value for '{key}': {exc}") from exc
+        node[last] = value
 
 
 def apply_overrides(cfg: T, overrides: Sequence[str], source: str = "command line") -> T:
@@ -332,18 +320,22 @@ def apply_overrides(cfg: T, overrides: Sequence[str], source: str = "command lin
 
     Values are YAML (``a.b=3``, ``a.c=[1,2]``, ``a.d=null``, ``a.e=true``, ``a.f=FAST``) and are
     validated like file values; a mapping value for a nested section merges key by key, and
-    ``a.weights.k=1`` sets one entry of a ``dict[str, X]`` field.
+    ``a.weights.k=1`` sets one entry of a ``dict[str, X]`` field. All overrides are applied
+    before the tree is validated, so fields that must agree (two widths) can change together.
     """
     if isinstance(overrides, str):
         raise TypeError("overrides must be a sequence of 'key=value' strings, not one string")
+    if not overrides:
+        return cfg
+    tree = to_dict(cfg)
     for item in overrides:
         key, sep, text = item.partition("=")
         key = key.strip()
         if not sep or not key or any(not part for part in key.split(".")):
             raise ConfigError(f"{source}: override {item!r} is not of the form dotted.key=value")
         value = _load_yaml(text, f"{source}: override {item!r}")
-        cfg = _set(cfg, key.split("."), value, "", source)
-    return cfg
+        _merge(tree, key.split("."), value, source)
+    return from_dict(type(cfg), tree, source)
 
 
 # --------------------------------------------------------------------------- files, hashing

@@ -237,7 +237,7 @@ def test_mapping_override_merges_into_section() -> None:
         ("world.trafic.num_agents=3", "unknown key 'world.trafic' (did you mean 'traffic'?)"),
         ("world.traffic.num_agents=many", "'world.traffic.num_agents' expects int"),
         ("world.preset=paper", "'world.preset' expects one of 'demo', 'tiny'"),
-        ("world.traffic.idm_headway_s=0", "'world.traffic.idm_headway_s': idm_headway_s must"),
+        ("world.traffic.idm_headway_s=0", "'world.traffic': idm_headway_s must be > 0"),
         ("lr.value=3", "cannot set 'lr.value': 'lr' is float"),
         ("world={traffic: {bogus: 1}}", "unknown key 'world.traffic.bogus'"),
     ],
@@ -322,3 +322,28 @@ def test_strings_with_yaml_line_breaks_round_trip(tmp_path: Path) -> None:
     )
     cfg = RootConfig(name="p", world=WorldConfig(traffic=traffic))
     assert load_config(dump_config(cfg, tmp_path / "c.yaml"), RootConfig) == cfg
+
+
+@dataclass(frozen=True)
+class _Pair:
+    a: int = 1
+    b: int = 1
+
+    def __post_init__(self) -> None:
+        if self.a != self.b:
+            raise ValueError(f"a ({self.a}) must equal b ({self.b})")
+
+
+@dataclass(frozen=True)
+class _Holder:
+    pair: _Pair = field(default_factory=_Pair)
+    extra: _Pair | None = None
+
+
+def test_overrides_that_must_agree_can_change_together() -> None:
+    """Validation runs once after all overrides: a field checked against another one can
+    change in the same command line (a width and the width it must equal)."""
+    assert apply_overrides(_Holder(), ["pair.a=4", "pair.b=4"]).pair == _Pair(4, 4)
+    with pytest.raises(ConfigError, match=r"'pair': a \(4\) must equal b \(1\)"):
+        apply_overrides(_Holder(), ["pair.a=4"])
+    assert apply_overrides(_Holder(), ["extra.a=2", "extra.b=2"]).extra == _Pair(2, 2)

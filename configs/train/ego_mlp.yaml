@@ -11,6 +11,7 @@ model:
     num_steps: 6 # [0.5 s steps] T of the cache (3 s)
     dropout: 0.0 # [-]
     plan_l1_weight: 1.0 # [-] VAD loss_plan_reg weight
+  ppad: null # the PPAD tree (configs/train/ppad_*.yaml); unused by ego_mlp
 data:
   train_cache: out/demo/cache/train
   val_cache: out/demo/cache/val

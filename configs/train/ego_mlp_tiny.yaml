@@ -10,6 +10,7 @@ model:
     num_steps: 6 # [0.5 s steps] T of the cache (3 s)
     dropout: 0.1 # [-] on, so that resume tests cover the RNG state
     plan_l1_weight: 1.0 # [-] VAD loss_plan_reg weight
+  ppad: null # the PPAD tree (configs/train/ppad_*.yaml); unused by ego_mlp
 data:
   train_cache: out/tiny/cache/train
   val_cache: out/tiny/cache/val

@@ -1,0 +1,160 @@
+"""Key-object masks and attention (paper §3.3, Algorithm 1): masks against a brute-force
+distance check, the never-empty fallback, no gradients through masks, and the (inf,) case as
+plain masked cross-attention."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from torch import nn
+
+from learned.key_object_attention import KeyObjectAttention, key_distances, key_object_mask
+
+C, HEADS = 16, 2
+
+
+def _positions(gen: torch.Generator, b: int, lq: int, lk: int, points: int | None):
+    q = torch.rand(b, lq, 2, generator=gen) * 40 - 20
+    shape = (b, lk, 2) if points is None else (b, lk, points, 2)
+    k = torch.rand(*shape, generator=gen) * 40 - 20
+    valid = torch.rand(b, lk, generator=gen) > 0.4
+    return q, k, valid
+
+
+def _brute_force_mask(q, k, max_dist, valid) -> list[list[list[bool]]]:
+    """The documented rule with Python loops: masked = invalid or farther than max_dist; a
+    row with nothing left keeps the valid keys; a sample without valid keys masks nothing."""
+    b, lq, lk = q.shape[0], q.shape[1], valid.shape[1]
+    pts = k if k.ndim == 4 else k[:, :, None]
+    out = []
+    for bi in range(b):
+        any_valid = any(bool(valid[bi, j]) for j in range(lk))
+        rows = []
+        for i in range(lq):
+            qx, qy = float(q[bi, i, 0]), float(q[bi, i, 1])
+            row = []
+            for j in range(lk):
+                d = min(math.hypot(qx - float(p[0]), qy - float(p[1])) for p in pts[bi, j].tolist())
+                row.append((not bool(valid[bi, j])) or d > max_dist)
+            if all(row):
+                row = [not bool(valid[bi, j]) for j in range(lk)]
+            if not any_valid:
+                row = [False] * lk
+            rows.append(row)
+        out.append(rows)
+    return out
+
+
+@pytest.mark.parametrize("points", [None, 3])
+@pytest.mark.parametrize("max_dist", [math.inf, 15.0, 7.5, 2.0])
+def test_mask_equals_brute_force_distance_check(points, max_dist):
+    gen = torch.Generator().manual_seed(7)
+    for _ in range(4):
+        q, k, valid = _positions(gen, 3, 5, 6, points)
+        valid[1] = False  # one sample without any valid key
+        mask = key_object_mask(q, k, max_dist, valid)
+        assert mask.dtype == torch.bool and mask.shape == (3, 5, 6)
+        assert mask.tolist() == _brute_force_mask(q, k, max_dist, valid)
+
+
+def test_distances_use_the_nearest_point():
+    q = torch.tensor([[[0.0, 0.0]]])
+    k = torch.tensor([[[[3.0, 4.0], [6.0, 8.0]], [[-1.0, 0.0], [10.0, 0.0]]]])
+    assert torch.allclose(key_distances(q, k), torch.tensor([[[5.0, 1.0]]]))
+
+
+def test_masks_never_empty_and_outputs_finite():
+    gen = torch.Generator().manual_seed(3)
+    torch.manual_seed(0)
+    koa = KeyObjectAttention(C, HEADS, (math.inf, 15.0, 7.5, 1.0)).eval()
+    for trial in range(10):
+        points = None if trial % 2 else 4
+        q_xy, k_xy, valid = _positions(gen, 4, 7, 5, points)
+        valid[0] = False
+        valid[1] = torch.arange(5) == trial % 5  # a single valid key
+        for s in koa.ranges_m:
+            assert not key_object_mask(q_xy, k_xy, s, valid).all(dim=-1).any()
+        query, key = torch.randn(4, 7, C), torch.randn(4, 5, C)
+        out = koa(query, key, q_xy, k_xy, valid)
+        assert out.shape == (4, 7, C) and torch.isfinite(out).all()
+        assert (out[0] == 0).all()  # no valid key at all: zero output, not NaN
+        assert (out[1:].abs().sum(-1) > 0).all()
+
+
+def test_no_gradient_flows_through_the_masks():
+    gen = torch.Generator().manual_seed(1)
+    q_xy, k_xy, valid = _positions(gen, 2, 4, 6, 3)
+    q_xy.requires_grad_(True)
+    k_xy.requires_grad_(True)
+    mask = key_object_mask(q_xy, k_xy, 7.5, valid)
+    assert not mask.requires_grad
+    koa = KeyObjectAttention(C, HEADS)
+    query = torch.randn(2, 4, C, requires_grad=True)
+    key = torch.randn(2, 6, C, requires_grad=True)
+    koa(query, key, q_xy, k_xy, valid).sum().backward()
+    assert q_xy.grad is None and k_xy.grad is None
+    assert query.grad is not None and key.grad is not None
+    for p in koa.parameters():
+        assert p.grad is not None and torch.isfinite(p.grad).all()
+
+
+def test_infinite_range_is_plain_cross_attention_with_validity_mask():
+    torch.manual_seed(0)
+    koa = KeyObjectAttention(C, HEADS, (math.inf,)).eval()
+    plain = nn.MultiheadAttention(C, HEADS, batch_first=True).eval()
+    plain.load_state_dict(koa.attentions[0].state_dict())
+    gen = torch.Generator().manual_seed(5)
+    q_xy, k_xy, valid = _positions(gen, 3, 4, 6, None)
+    valid[:, 0] = True
+    query, key = torch.randn(3, 4, C), torch.randn(3, 6, C)
+    q_pos, k_pos = torch.randn(3, 4, C), torch.randn(3, 6, C)
+    got = koa(query, key, q_xy, k_xy, valid, query_pos=q_pos, key_pos=k_pos)
+    want = plain(query + q_pos, key + k_pos, key, key_padding_mask=~valid)[0]
+    assert torch.allclose(got, want, atol=1e-6)
+
+
+def test_batched_masks_keep_the_head_order():
+    """Each sample of a batch gets its own mask for every head (repeat_interleave order):
+    the batched output equals the per-sample outputs, and each range equals an MHA with the
+    brute-force mask."""
+    torch.manual_seed(0)
+    koa = KeyObjectAttention(C, HEADS, (15.0, 5.0)).eval()
+    gen = torch.Generator().manual_seed(11)
+    q_xy, k_xy, valid = _positions(gen, 3, 4, 6, 2)
+    query, key = torch.randn(3, 4, C), torch.randn(3, 6, C)
+    batched = koa(query, key, q_xy, k_xy, valid)
+    for b in range(3):
+        single = koa(
+            query[b : b + 1], key[b : b + 1], q_xy[b : b + 1], k_xy[b : b + 1], valid[b : b + 1]
+        )
+        assert torch.allclose(batched[b : b + 1], single, atol=1e-6)
+        want = torch.zeros(1, 4, C)
+        for s, attn in zip(koa.ranges_m, koa.attentions, strict=True):
+            mask = torch.tensor(
+                _brute_force_mask(q_xy[b : b + 1], k_xy[b : b + 1], s, valid[b : b + 1])
+            )
+            want = (
+                want + attn(query[b : b + 1], key[b : b + 1], key[b : b + 1], attn_mask=mask[0])[0]
+            )
+        assert torch.allclose(single, want, atol=1e-6)
+
+
+def test_invalid_arguments_raise():
+    q, k, valid = torch.zeros(1, 2, 2), torch.zeros(1, 3, 2), torch.ones(1, 3, dtype=torch.bool)
+    with pytest.raises(ValueError, match="range"):
+        key_object_mask(q, k, 0.0, valid)
+    with pytest.raises(ValueError, match="range"):
+        key_object_mask(q, k, math.nan, valid)
+    with pytest.raises(ValueError, match="key_valid"):
+        key_object_mask(q, k, 5.0, valid.float())
+    with pytest.raises(ValueError, match="query_xy"):
+        key_object_mask(torch.zeros(1, 2, 3), k, 5.0, valid)
+    with pytest.raises(ValueError, match="key_xy"):
+        key_object_mask(q, torch.zeros(1, 0, 2), 5.0, torch.ones(1, 0, dtype=torch.bool))
+    with pytest.raises(ValueError, match="ranges_m"):
+        KeyObjectAttention(C, HEADS, ())
+    koa = KeyObjectAttention(C, HEADS)
+    with pytest.raises(ValueError, match="query"):
+        koa(torch.zeros(1, 2, C + 1), torch.zeros(1, 3, C), q, k, valid)
