@@ -4,7 +4,8 @@
 The model is rebuilt from the config stored in the checkpoint, its weights (and input
 normalisation buffers) loaded, and run in eval mode without gradients. Build the dataset of the
 cache to plan with `planner.dataset(cache_path)`, so the images are prepared exactly as in
-training (the checkpoint's `DataConfig`: image size, mean/std, queue length).
+training (the checkpoint's `DataConfig`: image size, mean/std, queue length). `predictions`
+gives, for models that have them (PPAD), the agents, forecasts and map behind the plans too.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import torch
 from learned.checkpoint import CheckpointError, load_checkpoint, load_model_state
 from learned.model_api import PlanningModel
 from learned.models import build_model
+from learned.predictions import PPADPredictions
 from ppad_opt.data.batch import Batch
 from ppad_opt.data.cache import open_cache
 from ppad_opt.data.data_config import DataConfig
@@ -58,7 +60,23 @@ class CheckpointPlanner:
     def plan(self, batch: Batch) -> torch.Tensor:
         """(B, 3, T, 2) float32 [m] on the CPU: absolute positions in the planning frame, one
         plan per command in `Command` order. Raises ValueError on non-finite plans."""
-        plans = self.model.plan(batch.to(self.device)).float().cpu()
+        return self._checked(self.model.plan(batch.to(self.device)).float().cpu(), batch)
+
+    @torch.no_grad()
+    def predictions(self, batch: Batch) -> PPADPredictions | None:
+        """Everything the model predicts for export (`learned.predictions.PPADPredictions`,
+        on the CPU; its ego plans checked as `plan`'s), or None for a model without
+        `predictions` (ego_mlp: plans only)."""
+        predict = getattr(self.model, "predictions", None)
+        if predict is None:
+            return None
+        out: PPADPredictions = predict(batch.to(self.device))
+        self._checked(out.ego_plans, batch)
+        return out
+
+    def _checked(self, plans: torch.Tensor, batch: Batch) -> torch.Tensor:
+        """`plans` unchanged; ValueError for a shape other than (B, 3, T, 2) or non-finite
+        values (naming the samples)."""
         expect = (batch.batch_size, len(Command))
         if plans.ndim != 4 or tuple(plans.shape[:2]) != expect or plans.shape[-1] != 2:
             raise ValueError(

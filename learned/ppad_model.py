@@ -3,7 +3,8 @@
 camera perception: images of the temporal queue -> `CameraBEV` -> BEV -> detection and map
 heads -> agent / map queries; oracle perception: `OracleScene` encodes the GT instead. Then
 the planning head (`PredictionPlanning`, or `OneShotPlanner` for the VAD-like ablation) turns
-the `SceneTokens` into agent forecasts and one ego plan per command.
+the `SceneTokens` into agent forecasts and one ego plan per command. `PPAD.plan` returns the
+plans, `PPAD.predictions` everything for export (boxes, scores, modes, map; `learned.predictions`).
 
 Losses (`PPAD.loss`, eq. 5-8):
 - L_agent = detection (camera) + motion (best-mode L1 and mode classification on the agents
@@ -37,6 +38,7 @@ from learned.planning_loss_config import LossScene
 from learned.planning_losses import planning_loss
 from learned.ppad_config import PPADConfig
 from learned.prediction_planning import PredictionPlanning, PredictionPlanningOutput
+from learned.predictions import PPADPredictions, collect_predictions
 from learned.scene_tokens import SceneTokens
 from ppad_opt.data.batch import Batch
 from ppad_opt.types import DetectionClass, MapClass
@@ -170,6 +172,19 @@ class PPAD(nn.Module):
         self.eval()
         try:
             return self.forward(batch).plan.ego_plans
+        finally:
+            self.train(was)
+
+    @torch.no_grad()
+    def predictions(self, batch: Batch) -> PPADPredictions:
+        """Ego plans, agents with boxes, scores and forecast modes, and map vectors of one
+        eval-mode pass, on the CPU (`learned.predictions`: camera mode every detection and map
+        query, oracle mode the batch's GT slots with the predicted modes)."""
+        was = self.training
+        self.eval()
+        try:
+            out = self.forward(batch)
+            return collect_predictions(batch, out.plan, out.detection, out.map)
         finally:
             self.train(was)
 

@@ -97,7 +97,10 @@ class SpatialCrossAttention(nn.Module):
             query = query + query_pos
         seen = hit.any(-1).flatten(0, 1)  # (B N, Q): the camera sees the query
         counts = seen.sum(-1)  # (B N,)
-        max_len = int(counts.max()) if counts.numel() else 0
+        if counts.is_meta:  # size estimates (`ppad bench model`): every camera sees every query
+            max_len = q
+        else:
+            max_len = int(counts.max()) if counts.numel() else 0
         slots = query.new_zeros(b * q, c)
         if max_len > 0:
             # rebatch: per (sample, camera), the queries it sees first, padded to max_len

@@ -2,8 +2,9 @@
 
 `ppad bench refine`: the refine layer against bare OSQP, qpsolvers and ipopt (refine/bench.py).
 
-`ppad bench model`: the learned network (learned/bench_model.py): deformable attention through
-`grid_sample` against its per-point loop reference.
+`ppad bench model`: the learned network (learned/bench_model.py, learned/bench_network.py):
+deformable attention through `grid_sample` against its per-point loop reference, the `tiny`
+network's latency (iterative / one-shot) and training rate, the `paper` network's size.
 
 Timings are wall-clock on this process with OpenCV limited to one thread, so "one core"
 targets are measured as such; machines are noisy, so compare numbers from one run.
@@ -130,16 +131,29 @@ def bench_refine_all(
     )
 
 
+MODEL_BENCH_SMALL = Path("configs/train/ppad_tiny.yaml")  # issue: latency and rate of `tiny`
+MODEL_BENCH_LARGE = Path("configs/train/ppad_paper.yaml")  # issue: size of `paper`
+
+
 def _bench_model(out: Path) -> int:
-    """`ppad bench model`: the learned network's timings (learned/bench_model.py)."""
+    """`ppad bench model`: deformable attention against its loop reference, then the `tiny`
+    network's latency (iterative vs one-shot) and training rate and the `paper` network's
+    size (learned/bench_model.py, learned/bench_network.py)."""
     from dataclasses import asdict
 
     from learned.bench_model import bench_deformable_attention, format_deformable_bench
+    from learned.bench_network import bench_network, format_network_bench
+    from learned.train_config import TrainConfig
+    from ppad_opt.config import load_config
 
     deformable = bench_deformable_attention()
     print(format_deformable_bench(deformable))
+    small = load_config(MODEL_BENCH_SMALL, TrainConfig)
+    large = load_config(MODEL_BENCH_LARGE, TrainConfig)
+    network = bench_network(small, large, MODEL_BENCH_SMALL.stem, MODEL_BENCH_LARGE.stem)
+    print(format_network_bench(network))
     out.mkdir(parents=True, exist_ok=True)
-    result = {"deformable_attention": asdict(deformable)}
+    result = {"deformable_attention": asdict(deformable), "network": asdict(network)}
     atomic_write_json(out / "bench_model.json", result, indent=2)
     print(f"results: {out / 'bench_model.json'}")
     return 0

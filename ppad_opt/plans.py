@@ -11,6 +11,15 @@ x right, y forward) [m], T = 6 steps at 0.5 s. Commands are written by `Command`
 ("RIGHT" | "LEFT" | "STRAIGHT"; integers in VAD's order are accepted on reading). Non-finite
 numbers are written as `null` (strict JSON) and read back as NaN, so validation can name them.
 
+Optional parts of a record (absent, not null, when a producer does not write them):
+`ego_plans_per_command`, `ego_plan_refined` + `refine_status`, `agent_forecasts` (boxes,
+forecast modes with their probabilities and, optionally, `velocity_mps` and `detection_score`)
+and `map_vectors` (the producer's map polylines with class and score). The last three were
+added to version 1 without a bump: they are optional and no existing field changed meaning, so
+files written before them read unchanged and readers that ignore them lose nothing. Bump
+`FORMAT_VERSION` only when a field changes meaning. Arrays with no rows (a sample without
+agents or map elements) are written as `[]` and read back as (0, ...) arrays.
+
 Reading never judges the content: a field that is not a numeric array is kept as a 0-d object
 array and reported by `ppad_opt.plans_validation.validate_plans`, which compares the records
 with a cache.
@@ -38,6 +47,7 @@ __all__ = [
     "FORMAT_VERSION",
     "AgentForecasts",
     "DatasetFingerprint",
+    "MapVectors",
     "PlanFlags",
     "PlanRecord",
     "PlansError",
@@ -184,7 +194,9 @@ class AgentForecasts:
 
     center_m: (A, 3) [m]; size_wlh_m: (A, 3) width, length, height [m]; yaw_rad: (A,);
     label: (A,) int `DetectionClass`; modes_xy: (A, M, T, 2) absolute positions [m];
-    scores: (A, M) mode probabilities (or logits, as the producer documents).
+    scores: (A, M) mode probabilities (or logits, as the producer documents); optional:
+    velocity_mps (A, 2) [m/s] the current box velocity, detection_score (A,) the detection
+    confidence in [0, 1] (1 for ground-truth agents). None fields are not written.
     """
 
     center_m: np.ndarray
@@ -193,9 +205,37 @@ class AgentForecasts:
     label: np.ndarray
     modes_xy: np.ndarray
     scores: np.ndarray
+    velocity_mps: np.ndarray | None = None
+    detection_score: np.ndarray | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        return {f.name: _jsonable(getattr(self, f.name)) for f in dataclasses.fields(self)}
+        return _fields_dict(self)
+
+
+@dataclass(frozen=True)
+class MapVectors:
+    """M map polylines of P points, planning frame (what the producer perceived).
+
+    points_m: (M, P, 2) [m] ordered along each element; label: (M,) int `MapClass`; score:
+    (M,) class confidence in [0, 1] (1 for ground-truth elements).
+    """
+
+    points_m: np.ndarray
+    label: np.ndarray
+    score: np.ndarray
+
+    def to_dict(self) -> dict[str, Any]:
+        return _fields_dict(self)
+
+
+def _fields_dict(obj: Any) -> dict[str, Any]:
+    """The dataclass `obj`'s array fields as JSON values, None fields left out."""
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if value is not None:
+            out[f.name] = _jsonable(value)
+    return out
 
 
 @dataclass(frozen=True)
@@ -204,7 +244,8 @@ class PlanRecord:
 
     ego_plan: (T, 2) [m] the plan for `command`; ego_plans_per_command: optional (3, T, 2),
     indexed by `Command`; ego_plan_refined: optional (T, 2) after refinement, with
-    refine_status (the refiner's status string); agent_forecasts: optional.
+    refine_status (the refiner's status string); agent_forecasts, map_vectors: optional,
+    the producer's perception (`AgentForecasts`, `MapVectors`).
     """
 
     sample_token: str
@@ -214,6 +255,7 @@ class PlanRecord:
     ego_plan_refined: np.ndarray | None = None
     refine_status: str | None = None
     agent_forecasts: AgentForecasts | None = None
+    map_vectors: MapVectors | None = None
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -229,6 +271,8 @@ class PlanRecord:
             out["refine_status"] = self.refine_status
         if self.agent_forecasts is not None:
             out["agent_forecasts"] = self.agent_forecasts.to_dict()
+        if self.map_vectors is not None:
+            out["map_vectors"] = self.map_vectors.to_dict()
         return out
 
 
@@ -272,18 +316,46 @@ def _command(value: Any, token: str, source: str) -> Command:
     )
 
 
-def _forecasts(data: Any, token: str, source: str) -> AgentForecasts:
-    names = [f.name for f in dataclasses.fields(AgentForecasts)]
-    if not isinstance(data, dict) or set(data) != set(names):
+# trailing shape of each array field when it has no rows ([] in JSON reads as shape (0,))
+_EMPTY_TAIL: dict[str, tuple[int, ...]] = {
+    "center_m": (3,), "size_wlh_m": (3,), "yaw_rad": (), "label": (), "modes_xy": (0, 0, 2),
+    "scores": (0,), "velocity_mps": (2,), "detection_score": (), "points_m": (0, 2),
+    "score": (),
+}  # fmt: skip
+
+
+def _parse_fields(cls: type, field: str, data: Any, token: str, source: str) -> dict[str, Any]:
+    """The arrays of the dataclass `cls` (`AgentForecasts`, `MapVectors`) stored under record
+    field `field`: every required key, any optional one (missing or null -> None), no other;
+    `label` as int64, the rest float64 (a null required value as NaN, for validation to
+    report), a field without rows as a (0, ...) array."""
+    fields = dataclasses.fields(cls)
+    required = {f.name for f in fields if f.default is dataclasses.MISSING}
+    names = [f.name for f in fields]
+    if not isinstance(data, dict) or not required <= set(data) or not set(data) <= set(names):
         got = sorted(data) if isinstance(data, dict) else type(data).__name__
         raise PlansError(
-            f"{source}: sample {token!r}, field 'agent_forecasts': expected keys {names}, "
-            f"got {got}",
-            [Problem(token, "agent_forecasts", "bad keys", "shape")],
+            f"{source}: sample {token!r}, field {field!r}: expected keys {sorted(required)} "
+            f"(optional {sorted(set(names) - required)}), got {got}",
+            [Problem(token, field, "bad keys", "shape")],
         )
-    return AgentForecasts(
-        **{n: _array(data[n], np.int64 if n == "label" else np.float64) for n in names}
-    )
+    out: dict[str, Any] = {}
+    for name in names:
+        if name not in required and data.get(name) is None:
+            continue
+        arr = _array(data[name], np.int64 if name == "label" else np.float64)
+        if arr.dtype != object and arr.shape == (0,):
+            arr = arr.reshape((0, *_EMPTY_TAIL[name]))
+        out[name] = arr
+    return out
+
+
+def _forecasts(data: Any, token: str, source: str) -> AgentForecasts:
+    return AgentForecasts(**_parse_fields(AgentForecasts, "agent_forecasts", data, token, source))
+
+
+def _map_vectors(data: Any, token: str, source: str) -> MapVectors:
+    return MapVectors(**_parse_fields(MapVectors, "map_vectors", data, token, source))
 
 
 _RECORD_KEYS = {f.name for f in dataclasses.fields(PlanRecord)}
@@ -304,6 +376,7 @@ def record_from_dict(data: Any, source: str) -> PlanRecord:
         )
     status = data.get("refine_status")
     forecasts = data.get("agent_forecasts")
+    vectors = data.get("map_vectors")
     return PlanRecord(
         sample_token=token,
         command=_command(data["command"], token, source),
@@ -317,6 +390,7 @@ def record_from_dict(data: Any, source: str) -> PlanRecord:
         ),
         refine_status=None if status is None else str(status),
         agent_forecasts=None if forecasts is None else _forecasts(forecasts, token, source),
+        map_vectors=None if vectors is None else _map_vectors(vectors, token, source),
     )  # fmt: skip
 
 

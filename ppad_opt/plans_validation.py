@@ -1,29 +1,33 @@
 """`validate_plans`: does a plans file hold one valid plan for every sample of a cache?
 
 Checked: the dataset fingerprint (always fatal), missing samples, unknown and duplicate tokens,
-array shapes (T from the cache's `ConvertConfig.future_steps`), NaN/inf, the command (under
-`command_source: gt` it must be the cache's GT command) and refined plans present either in all
-records or in none. Every problem names the sample token and the field; with `skip_invalid`
-the bad samples are dropped and counted, so metrics never silently average over garbage.
+array shapes (T from the cache's `ConvertConfig.future_steps`; agent forecasts and map vectors
+consistent among their fields, labels within their enums, scores in [0, 1]), NaN/inf, the
+command (under `command_source: gt` it must be the cache's GT command) and refined plans
+present either in all records or in none. Every problem names the sample token and the
+field; with `skip_invalid` the bad samples are dropped and counted, so metrics never silently
+average over garbage.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from enum import IntEnum
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ppad_opt.plans import (
     AgentForecasts,
+    MapVectors,
     PlanRecord,
     PlansError,
     PlansHeader,
     Problem,
     dataset_fingerprint,
 )
-from ppad_opt.types import Command
+from ppad_opt.types import Command, DetectionClass, MapClass
 
 if TYPE_CHECKING:
     from ppad_opt.data.cache import Cache
@@ -55,7 +59,9 @@ def _array_problems(token: str, name: str, value: Any, shape: tuple[int, ...]) -
     arr = np.asarray(value)
     if arr.dtype == object or arr.dtype.kind not in "iuf":
         return [Problem(token, name, "not a numeric array", "shape")]
-    if arr.shape != shape:
+    # no rows (a sample without agents or map elements): the trailing sizes are not stored
+    empty = arr.size == 0 and shape[0] == 0 and arr.ndim == len(shape)
+    if arr.shape != shape and not empty:
         return [Problem(token, name, f"expected shape {shape}, got {arr.shape}", "shape")]
     if not np.isfinite(arr).all():
         bad = np.argwhere(~np.isfinite(arr))[0].tolist()
@@ -63,25 +69,84 @@ def _array_problems(token: str, name: str, value: Any, shape: tuple[int, ...]) -
     return []
 
 
+def _label_problems(token: str, name: str, value: Any, enum: type[IntEnum]) -> list[Problem]:
+    """A label array whose shape passed: integers within `enum`."""
+    arr = np.asarray(value)
+    bad = (arr != np.round(arr)) | (arr < 0) | (arr >= len(enum))
+    if bad.any():
+        i = np.argwhere(bad)[0].tolist()
+        reason = f"{arr[tuple(i)]!r} at index {i} is not a {enum.__name__} (0..{len(enum) - 1})"
+        return [Problem(token, name, reason, "label")]
+    return []
+
+
+def _score_problems(token: str, name: str, value: Any) -> list[Problem]:
+    """A finite score array whose shape passed: within [0, 1]."""
+    arr = np.asarray(value)
+    bad = (arr < 0) | (arr > 1)
+    if bad.any():
+        i = np.argwhere(bad)[0].tolist()
+        return [Problem(token, name, f"{arr[tuple(i)]!r} at index {i} not in [0, 1]", "range")]
+    return []
+
+
+def _group_problems(
+    token: str,
+    group: str,
+    obj: Any,
+    want: dict[str, tuple[int, ...]],
+    label: type[IntEnum],
+    scores: tuple[str, ...],
+) -> list[Problem]:
+    """Shapes and finiteness of the fields `want` of `obj` (None fields are optional and
+    skipped), then the `label` enum and the [0, 1] range of `scores` where those passed."""
+    out: list[Problem] = []
+    for name, shape in want.items():
+        value = getattr(obj, name)
+        if value is None:
+            continue
+        found = _array_problems(token, f"{group}.{name}", value, shape)
+        out += found
+        if not found and name == "label":
+            out += _label_problems(token, f"{group}.{name}", value, label)
+        elif not found and name in scores:
+            out += _score_problems(token, f"{group}.{name}", value)
+    return out
+
+
 def _forecast_problems(token: str, f: AgentForecasts, steps: int) -> list[Problem]:
     a = np.asarray(f.modes_xy).shape[0] if np.asarray(f.modes_xy).ndim == 4 else 0
     m = np.asarray(f.modes_xy).shape[1] if a else 0
     want = {
         "center_m": (a, 3), "size_wlh_m": (a, 3), "yaw_rad": (a,), "label": (a,),
-        "modes_xy": (a, m, steps, 2), "scores": (a, m),
+        "modes_xy": (a, m, steps, 2), "scores": (a, m), "velocity_mps": (a, 2),
+        "detection_score": (a,),
     }  # fmt: skip
-    out: list[Problem] = []
-    for name, shape in want.items():
-        out += _array_problems(token, f"agent_forecasts.{name}", getattr(f, name), shape)
+    return _group_problems(token, "agent_forecasts", f, want, DetectionClass, ("detection_score",))
+
+
+def _map_problems(token: str, v: MapVectors) -> list[Problem]:
+    points = np.asarray(v.points_m)
+    m = points.shape[0] if points.ndim == 3 else 0
+    p = points.shape[1] if m else 0
+    out = _group_problems(
+        token, "map_vectors", v, {"points_m": (m, p, 2), "label": (m,), "score": (m,)},
+        MapClass, ("score",),
+    )  # fmt: skip
+    if m and p < 2:
+        out.append(
+            Problem(token, "map_vectors.points_m", f"{p} point(s) per element, need 2", "shape")
+        )
     return out
 
 
 def record_problems(
     record: PlanRecord, steps: int, cache_command: Command | None, refined_expected: bool
 ) -> list[Problem]:
-    """Everything wrong with one record: shapes (T = `steps`), non-finite values, a command
-    other than `cache_command` (when given: the plans claim the GT command), a refined plan
-    missing where other records have one."""
+    """Everything wrong with one record: shapes (T = `steps`), non-finite values, labels and
+    scores of the agent forecasts and map vectors, a command other than `cache_command` (when
+    given: the plans claim the GT command), a refined plan missing where other records have
+    one."""
     t = record.sample_token
     out = _array_problems(t, "ego_plan", record.ego_plan, (steps, 2))
     if record.ego_plans_per_command is not None:
@@ -93,6 +158,8 @@ def record_problems(
         out.append(Problem(t, "ego_plan_refined", "missing (other records have one)", "missing"))
     if record.agent_forecasts is not None:
         out += _forecast_problems(t, record.agent_forecasts, steps)
+    if record.map_vectors is not None:
+        out += _map_problems(t, record.map_vectors)
     if cache_command is not None and record.command != cache_command:
         reason = f"{record.command.name} but the GT command is {cache_command.name}"
         out.append(Problem(t, "command", reason, "command"))

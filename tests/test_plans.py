@@ -17,6 +17,7 @@ from ppad_opt.pipeline import plan, plans_header
 from ppad_opt.planners import GTPlanner
 from ppad_opt.plans import (
     AgentForecasts,
+    MapVectors,
     PlanFlags,
     PlanRecord,
     PlansError,
@@ -54,6 +55,15 @@ def forecasts(a: int = 2, m: int = 3) -> AgentForecasts:
         center_m=rng.normal(size=(a, 3)), size_wlh_m=rng.uniform(1, 4, size=(a, 3)),
         yaw_rad=rng.normal(size=a), label=np.arange(a, dtype=np.int64),
         modes_xy=rng.normal(size=(a, m, 6, 2)), scores=rng.uniform(size=(a, m)),
+        velocity_mps=rng.normal(size=(a, 2)), detection_score=rng.uniform(size=a),
+    )  # fmt: skip
+
+
+def map_vectors(m: int = 3, p: int = 4) -> MapVectors:
+    rng = np.random.default_rng(3)
+    return MapVectors(
+        points_m=rng.normal(size=(m, p, 2)), label=np.arange(m, dtype=np.int64) % 3,
+        score=rng.uniform(size=m),
     )  # fmt: skip
 
 
@@ -63,7 +73,7 @@ def full_record(token: str) -> PlanRecord:
         sample_token=token, command=Command.LEFT, ego_plan=rng.normal(size=(6, 2)),
         ego_plans_per_command=rng.normal(size=(3, 6, 2)),
         ego_plan_refined=rng.normal(size=(6, 2)), refine_status="solved",
-        agent_forecasts=forecasts(),
+        agent_forecasts=forecasts(), map_vectors=map_vectors(),
     )  # fmt: skip
 
 
@@ -72,9 +82,14 @@ def assert_records_equal(a: PlanRecord, b: PlanRecord) -> None:
         x, y = getattr(a, f.name), getattr(b, f.name)
         if isinstance(x, np.ndarray):
             np.testing.assert_array_equal(x, y, err_msg=f.name)
-        elif isinstance(x, AgentForecasts):
-            for g in dataclasses.fields(AgentForecasts):
-                np.testing.assert_array_equal(getattr(x, g.name), getattr(y, g.name))
+        elif isinstance(x, AgentForecasts | MapVectors):
+            assert type(x) is type(y), f.name
+            for g in dataclasses.fields(x):
+                u, v = getattr(x, g.name), getattr(y, g.name)
+                assert (u is None) == (v is None), f"{f.name}.{g.name}"
+                if u is not None:
+                    np.testing.assert_array_equal(u, v, err_msg=f"{f.name}.{g.name}")
+                    assert u.shape == v.shape, f"{f.name}.{g.name}"
         else:
             assert x == y, f.name
 
@@ -95,6 +110,78 @@ def test_round_trip_with_and_without_optional_fields(cache: Cache, tmp_path: Pat
     for a, b in zip(records, back, strict=True):
         assert_records_equal(a, b)
     assert back[1].ego_plan_refined is None and back[1].agent_forecasts is None
+    assert back[1].map_vectors is None
+    assert back[0].map_vectors is not None and back[0].map_vectors.label.dtype == np.int64
+
+
+def test_optional_forecast_fields_are_omitted_and_empty_groups_keep_their_shapes(
+    cache: Cache, tmp_path: Path
+) -> None:
+    header, records = gt_plans(cache)
+    plain = dataclasses.replace(forecasts(), velocity_mps=None, detection_score=None)
+    empty = AgentForecasts(
+        center_m=np.zeros((0, 3)), size_wlh_m=np.zeros((0, 3)), yaw_rad=np.zeros(0),
+        label=np.zeros(0, dtype=np.int64), modes_xy=np.zeros((0, 6, 6, 2)),
+        scores=np.zeros((0, 6)), velocity_mps=np.zeros((0, 2)), detection_score=np.zeros(0),
+    )  # fmt: skip
+    no_map = MapVectors(np.zeros((0, 20, 2)), np.zeros(0, dtype=np.int64), np.zeros(0))
+    records[0] = dataclasses.replace(records[0], agent_forecasts=plain)
+    records[1] = dataclasses.replace(records[1], agent_forecasts=empty, map_vectors=no_map)
+    path = write_plans(tmp_path / "p.jsonl", header, records)
+    first = json.loads(path.read_text().splitlines()[1])["agent_forecasts"]
+    assert "velocity_mps" not in first and "detection_score" not in first
+    _, back = read_plans(path)
+    f0, f1, m1 = back[0].agent_forecasts, back[1].agent_forecasts, back[1].map_vectors
+    assert f0 is not None and f0.velocity_mps is None and f0.detection_score is None
+    assert f1 is not None and m1 is not None
+    assert f1.center_m.shape == (0, 3) and f1.velocity_mps is not None
+    assert f1.velocity_mps.shape == (0, 2) and f1.modes_xy.shape[0] == 0
+    assert m1.points_m.shape[0] == 0 and m1.points_m.shape[-1] == 2
+    assert validate_plans(*read_plans(path), cache).skipped == 0
+
+
+def test_a_record_of_the_format_before_map_vectors_still_reads(
+    cache: Cache, tmp_path: Path
+) -> None:
+    """Version-1 files written before velocity / detection score / map vectors existed."""
+    header, records = gt_plans(cache)
+    path = write_plans(tmp_path / "p.jsonl", header, records)
+    lines = path.read_text().splitlines()
+    old = records[0].to_dict()
+    old["agent_forecasts"] = {k: v for k, v in forecasts().to_dict().items()
+                              if k not in ("velocity_mps", "detection_score")}  # fmt: skip
+    lines[1] = json.dumps(old)
+    path.write_text("\n".join(lines) + "\n")
+    back_header, back = read_plans(path)
+    assert back_header.format_version == 1
+    fc = back[0].agent_forecasts
+    assert fc is not None and fc.velocity_mps is None and fc.detection_score is None
+    assert back[0].map_vectors is None
+    np.testing.assert_array_equal(fc.modes_xy, forecasts().modes_xy)
+    assert validate_plans(back_header, back, cache).skipped == 0
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "match"),
+    [
+        ("agent_forecasts", {"center_m": []}, r"field 'agent_forecasts': expected keys"),
+        ("map_vectors", {"points_m": [], "label": [], "score": [], "extra": 1},
+         r"field 'map_vectors': expected keys"),
+        ("map_vectors", [1, 2], r"field 'map_vectors': expected keys"),
+    ],
+)  # fmt: skip
+def test_bad_keys_of_the_optional_groups_name_the_sample_and_field(
+    cache: Cache, tmp_path: Path, field: str, value: object, match: str
+) -> None:
+    header, records = gt_plans(cache)
+    path = write_plans(tmp_path / "p.jsonl", header, records)
+    lines = path.read_text().splitlines()
+    obj = json.loads(lines[1])
+    obj[field] = value
+    lines[1] = json.dumps(obj)
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(PlansError, match=rf"sample '{obj['sample_token']}', {match}"):
+        read_plans(path)
 
 
 def test_header_names_producer_dataset_and_flags(cache: Cache) -> None:
@@ -198,6 +285,35 @@ CASES: dict[str, tuple[Mutation, int, str, str]] = {
         forecasts(), scores=np.zeros((2, 4)))), 8, "agent_forecasts.scores", "expected shape"),
     "forecast_nan": (_set(9, agent_forecasts=dataclasses.replace(
         forecasts(), yaw_rad=np.array([0.0, np.nan]))), 9, "agent_forecasts.yaw_rad", "non-finite"),
+    "velocity_shape": (_set(2, agent_forecasts=dataclasses.replace(
+        forecasts(), velocity_mps=np.zeros((2, 3)))), 2, "agent_forecasts.velocity_mps",
+        "expected shape (2, 2)"),
+    "detection_score_nan": (_set(4, agent_forecasts=dataclasses.replace(
+        forecasts(), detection_score=np.array([np.nan, 0.5]))), 4,
+        "agent_forecasts.detection_score", "non-finite"),
+    "detection_score_range": (_set(4, agent_forecasts=dataclasses.replace(
+        forecasts(), detection_score=np.array([0.5, 1.5]))), 4,
+        "agent_forecasts.detection_score", "not in [0, 1]"),
+    "agent_label": (_set(5, agent_forecasts=dataclasses.replace(
+        forecasts(), label=np.array([0, 10]))), 5, "agent_forecasts.label",
+        "not a DetectionClass"),
+    "map_points_shape": (_set(6, map_vectors=dataclasses.replace(
+        map_vectors(), points_m=np.zeros((3, 4, 3)))), 6, "map_vectors.points_m",
+        "expected shape (3, 4, 2)"),
+    "map_one_point": (_set(6, map_vectors=dataclasses.replace(
+        map_vectors(), points_m=np.zeros((3, 1, 2)))), 6, "map_vectors.points_m",
+        "need 2"),
+    "map_label_shape": (_set(7, map_vectors=dataclasses.replace(
+        map_vectors(), label=np.zeros(2, dtype=np.int64))), 7, "map_vectors.label",
+        "expected shape (3,)"),
+    "map_label_value": (_set(7, map_vectors=dataclasses.replace(
+        map_vectors(), label=np.array([0, 1, 3]))), 7, "map_vectors.label", "not a MapClass"),
+    "map_score_inf": (_set(8, map_vectors=dataclasses.replace(
+        map_vectors(), score=np.array([0.1, np.inf, 0.2]))), 8, "map_vectors.score",
+        "non-finite"),
+    "map_points_object": (_set(9, map_vectors=dataclasses.replace(
+        map_vectors(), points_m=np.array(None, dtype=object))), 9, "map_vectors.points_m",
+        "not a numeric array"),
 }  # fmt: skip
 
 

@@ -1,6 +1,9 @@
 # TrainConfig (learned/train_config.py): PPAD `tiny` planner with oracle perception: the GT
 # agents and map are the tokens, no images (learned/oracle_scene.py). For the planning
-# claims on a CPU (iterative vs one-shot: model.ppad.planner=one_shot, noisy off, ...):
+# claims on a CPU (iterative vs one-shot: model.ppad.planner=one_shot, noisy off, ...).
+# Without cameras there is no temporal BEV to read the ego motion from, so the ego status goes
+# to the planner (ego_status_in_planner: true, recorded in every plans file), as the
+# constant-velocity baseline uses it too. No dropout: 2x faster on a CPU.
 #   ppad train --config configs/train/ppad_oracle_tiny.yaml
 model:
   name: ppad # ego_mlp | ppad
@@ -82,8 +85,8 @@ model:
         map: true
         bev: true # BEV interaction (Table 5)
       bev_points: 4 # [-] deformable points per head into the BEV
-      dropout: 0.1 # [-]
-      ego_status_in_planner: false # ego status MLP into the ego queries (off by default)
+      dropout: 0.0 # [-]
+      ego_status_in_planner: true # ego status MLP into the ego queries (off by default)
     detection_loss:
       cls_weight: 2.0 # [-] loss weight
       bbox_weight: 0.25 # [-] loss weight
@@ -142,8 +145,8 @@ data:
     std_rgb: [0.229, 0.224, 0.225] # [-] ImageNet RGB std on [0, 1]
     queue_length: 0 # [keyframes] previous frames for temporal BEV
     perception: oracle # camera | oracle (GT agents/map as tokens, no images)
-    max_agents: 32 # [-] padded agent slots
-    max_map_vectors: 32 # [-] padded map slots
+    max_agents: 16 # [-] padded agent slots
+    max_map_vectors: 24 # [-] padded map slots
     agent_range_m: [15.0, 30.0] # [m] |x|, |y| of kept agents
     load_images: false
   batch_size: 8 # [samples] per process
@@ -159,15 +162,15 @@ optimizer:
   grad_clip_norm: 35.0 # [-] VAD 35
   grad_accum_steps: 1 # [micro-batches] per optimizer step
 schedule:
-  max_steps: 1500 # [optimizer steps]
+  max_steps: 600 # [optimizer steps]
   max_epochs: null # [epochs]
-  warmup_steps: 100 # [optimizer steps]
+  warmup_steps: 50 # [optimizer steps]
   warmup_ratio: 0.3333333333333333 # [-]
   min_lr_ratio: 0.001 # [-]
 logging:
   log_every: 50 # [optimizer steps]
-  val_every: 250 # [optimizer steps] 0: at the end
-  checkpoint_every: 500 # [optimizer steps] 0: at the end
+  val_every: 200 # [optimizer steps] 0: at the end
+  checkpoint_every: 200 # [optimizer steps] 0: at the end
   keep_checkpoints: 3 # [-]
   tensorboard: true
   progress: true

@@ -54,6 +54,7 @@ def test_checkpoint_planner_picks_the_gt_command(cache: Cache, tmp_path: Path) -
         gt = cache.record(i).ego_future.xy.astype(np.float32).astype(np.float64)
         np.testing.assert_allclose(r.ego_plan, gt + np.array([int(r.command), 0]), atol=1e-5)
         assert r.ego_plans_per_command is not None
+        assert r.agent_forecasts is None and r.map_vectors is None  # no predictions(): plans
         for c in range(3):
             np.testing.assert_allclose(r.ego_plans_per_command[c], gt + np.array([c, 0]), atol=1e-5)
 
@@ -86,6 +87,8 @@ def test_trained_ego_mlp_checkpoint_plans_and_evaluates(cache: Cache, tmp_path: 
     assert planner.name == "ego-mlp" and planner.flags.ego_status_in_planner
     assert planner.producer().checkpoint_sha256 == file_sha256(result.checkpoint)
     path = plan(cache, planner, tmp_path / "mlp.jsonl", progress=False)
+    _, records = read_plans(path)  # the learned planner's predictions() is None: plans only
+    assert all(r.agent_forecasts is None and r.map_vectors is None for r in records)
     res = evaluate(cache, path, tmp_path / "eval", MetricsConfig(), progress=False)
     assert res.metrics["samples"]["evaluated"] == len(cache)
     assert res.metrics["flags"]["command_source"] == "gt"
