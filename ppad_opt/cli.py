@@ -4,6 +4,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from ppad_opt.config import ConfigError, apply_overrides, load_config
 from ppad_opt.world.world_config import WorldConfig
@@ -72,8 +73,37 @@ def cmd_plan(args: argparse.Namespace) -> int:
     if (args.planner is None) == (args.checkpoint is None):
         raise ValueError("give exactly one of --planner NAME or --checkpoint CKPT")
     planner = make_planner(name=args.planner, checkpoint=args.checkpoint, device=args.device)
-    out = plan(open_cache(args.data), planner, args.out)
+    cache = open_cache(args.data)
+    out = plan(cache, planner, args.out)
     print(f"wrote {out}")
+    if args.refine:
+        workers = args.workers
+        return _refine_and_report(cache, out, out, args.refine_config, [], "predicted", workers)
+    return 0
+
+
+def _refine_and_report(
+    cache: Any,
+    plans: Path,
+    out: Path,
+    config: str | None,
+    overrides: list[str],
+    obstacles: str,
+    workers: int,
+) -> int:
+    from ppad_opt.refine_pipeline import refine_plans
+    from refine.config import RefineConfig
+
+    cfg = load_config(config, RefineConfig) if config else RefineConfig()
+    cfg = apply_overrides(cfg, overrides)
+    s = refine_plans(cache, plans, out, cfg, obstacles, workers)  # type: ignore[arg-type]
+    statuses = ", ".join(f"{k} {v}" for k, v in sorted(s.status_counts.items()))
+    print(
+        f"refined {s.samples} plans in {s.wall_s:.1f} s ({workers} process(es)): "
+        f"median {s.median_ms:.2f} ms, p95 {s.p95_ms:.2f} ms per sample; fallback "
+        f"{100 * s.fallback_rate:.1f}%; status: {statuses}"
+    )
+    print(f"wrote {s.plans_path} and {s.report_path}")
     return 0
 
 
@@ -101,21 +131,12 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
 def cmd_refine(args: argparse.Namespace) -> int:
     from ppad_opt.data.cache import open_cache
-    from ppad_opt.refine_pipeline import refine_plans
-    from refine.config import RefineConfig
 
-    cfg = load_config(args.config, RefineConfig) if args.config else RefineConfig()
-    cfg = apply_overrides(cfg, args.overrides)
     cache = open_cache(args.data)
-    s = refine_plans(cache, args.plans, args.out, cfg, args.obstacles, args.workers)
-    statuses = ", ".join(f"{k} {v}" for k, v in sorted(s.status_counts.items()))
-    print(
-        f"refined {s.samples} plans in {s.wall_s:.1f} s ({args.workers} process(es)): "
-        f"median {s.median_ms:.2f} ms, p95 {s.p95_ms:.2f} ms per sample; fallback "
-        f"{100 * s.fallback_rate:.1f}%; status: {statuses}"
-    )
-    print(f"wrote {s.plans_path} and {s.report_path}")
-    return 0
+    return _refine_and_report(
+        cache, Path(args.plans), Path(args.out), args.config, args.overrides, args.obstacles,
+        args.workers,
+    )  # fmt: skip
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -170,6 +191,14 @@ def build_parser() -> argparse.ArgumentParser:
     who.add_argument("--checkpoint", help="a checkpoint (.pt) or training run directory")
     p.add_argument("--device", default="cpu")
     p.add_argument("--out", required=True, help="plans file to write")
+    p.add_argument(
+        "--refine",
+        action="store_true",
+        help="also refine every plan with the OSQP layer against the plans' own forecasts "
+        "(writes ego_plan_refined into --out and <out>.refine.csv)",
+    )
+    p.add_argument("--refine-config", help="a RefineConfig YAML (default: configs/refine.yaml)")
+    p.add_argument("--workers", type=int, default=1, help="--refine: processes")
     p.set_defaults(func=cmd_plan)
 
     p = sub.add_parser("eval", help="nuScenes planning metrics, every convention, one table")

@@ -69,7 +69,9 @@ def _heading(xy: np.ndarray, first: np.ndarray) -> np.ndarray:
 
 
 def refine_input(record: SampleRecord, plan: PlanRecord, obstacles: Obstacles) -> RefineInput:
-    """The refinement problem of one sample (planning frame, metres)."""
+    """The refinement problem of one sample (planning frame, metres). With predicted obstacles
+    a mode's score is its probability times the agent's detection score when the plans carry
+    one, so `agent_score_threshold` also drops unlikely detections."""
     state = record.ego_state
     boundaries = record.map_vectors.points_m[record.map_vectors.label == MapClass.BOUNDARY]
     common = {
@@ -98,11 +100,14 @@ def refine_input(record: SampleRecord, plan: PlanRecord, obstacles: Obstacles) -
     start = np.broadcast_to(fc.center_m[:, None, None, :2], (a, m, 1, 2))
     path = np.concatenate([start, fc.modes_xy], axis=2)
     yaw = _heading(path, np.repeat(fc.yaw_rad[:, None], m, 1))
+    scores = fc.scores
+    if fc.detection_score is not None:  # P(agent exists) x P(mode): weak detections drop out
+        scores = scores * fc.detection_score[:, None]
     return RefineInput(
         agent_xy=fc.modes_xy,
         agent_yaw_rad=yaw[..., 1:],
         agent_size_lw_m=fc.size_wlh_m[:, [1, 0]],
-        agent_scores=fc.scores,
+        agent_scores=scores,
         agent_current_xy=fc.center_m[:, :2],
         agent_current_yaw_rad=fc.yaw_rad,
         **common,

@@ -162,3 +162,43 @@ def test_a_time_limit_that_cannot_be_met_falls_back_with_its_status():
     assert not res.found and res.status == "run time limit reached"
     assert "run time limit reached" in res.fallback_reason
     np.testing.assert_array_equal(res.plan_xy, inp.plan_xy)
+
+
+def test_plan_with_refine_writes_raw_and_refined_plans_in_one_file(cv_plans, tmp_path, capsys):
+    cache, raw_plans = cv_plans
+    out = tmp_path / "cv_refined.jsonl"
+    assert main(["plan", "--data", str(cache), "--planner", "constant-velocity",
+                 "--out", str(out), "--refine"]) == 0  # fmt: skip
+    assert "refined" in capsys.readouterr().out
+    _, raw = read_plans(raw_plans)
+    _, both = read_plans(out)
+    assert [r.sample_token for r in both] == [r.sample_token for r in raw]
+    for rec, raw_rec in zip(both, raw, strict=True):
+        np.testing.assert_array_equal(rec.ego_plan, raw_rec.ego_plan)
+        assert rec.refine_status is not None and rec.ego_plan_refined.shape == (6, 2)
+    assert len(_rows(out.with_suffix(".refine.csv"))) == len(both)
+
+
+def test_predicted_obstacles_weigh_modes_by_the_detection_score(cv_plans):
+    """P(agent) x P(mode): a 5 % detection's modes fall below agent_score_threshold."""
+    from ppad_opt.data.cache import open_cache
+    from ppad_opt.plans import AgentForecasts
+    from ppad_opt.refine_pipeline import refine_input
+
+    cache, plans = cv_plans
+    _, records = read_plans(plans)
+    c = open_cache(cache)
+    fc = AgentForecasts(
+        center_m=np.array([[0.0, 10.0, 0.0], [2.0, 5.0, 0.0]]),
+        size_wlh_m=np.ones((2, 3)),
+        yaw_rad=np.zeros(2),
+        label=np.zeros(2, dtype=np.int64),
+        modes_xy=np.zeros((2, 2, 6, 2)),
+        scores=np.array([[0.5, 0.5], [0.9, 0.1]]),
+        detection_score=np.array([1.0, 0.05]),
+    )
+    inp = refine_input(
+        c.record(0), dataclasses.replace(records[0], agent_forecasts=fc), "predicted"
+    )
+    np.testing.assert_allclose(inp.agent_scores, [[0.5, 0.5], [0.045, 0.005]])
+    assert (inp.agent_scores >= RefineConfig().agent_score_threshold).sum() == 2
