@@ -7,8 +7,8 @@
 - parameter count and activation memory at batch 1 of a (large) config, on the meta device:
   nothing is allocated; the activations are the tensors autograd saves for backward in a
   training forward, counted once per storage, parameters excluded. On the meta device the
-  spatial cross-attention cannot read which cameras see a BEV query, so it counts every
-  camera for every query: the number is an upper bound.
+  spatial cross-attention cannot read which cameras see a BEV query, so it is told the most
+  queries one camera of the synthetic rig sees, computed on the CPU beforehand.
 
 Inputs are synthetic batches of the config's shapes (`synthetic_inputs`): random images,
 N pinhole cameras in a ring (`ring_cameras`), agents and map slots filled with random boxes
@@ -26,7 +26,9 @@ from typing import Any
 
 import torch
 
+from learned.bev_grid import bev_pillar_points
 from learned.models import build_model
+from learned.spatial_cross_attention import SpatialCrossAttention, project_pillars
 from learned.train_config import TrainConfig
 from ppad_opt.data.batch import Batch
 
@@ -111,7 +113,7 @@ class NetworkBench:
     config with the iterative and the one-shot planner; ratio = forward_ms /
     one_shot_forward_ms; train_samples_per_s at train_batch; large_params and
     large_activation_gb: the large config's parameter count and activation memory
-    [GB = 1e9 bytes] at batch 1 (an upper bound, module docstring)."""
+    [GB = 1e9 bytes] of a training forward at batch 1, float32 (module docstring)."""
 
     small_config: str
     large_config: str
@@ -155,11 +157,26 @@ def _train_rate(cfg: TrainConfig, steps: int) -> float:
     return cfg.data.batch_size / statistics.median(times[1:])
 
 
+def _most_seen_queries(cfg: TrainConfig, batch: Batch) -> int:
+    """The most BEV queries one camera of `batch` sees (computed on the CPU)."""
+    assert cfg.model.ppad is not None
+    grid = cfg.model.ppad.camera.bev.grid
+    pillars = bev_pillar_points(grid)
+    _, hit = project_pillars(pillars, batch.lidar2img[:, -1], cfg.data.data.image_size)
+    return int(hit.any(-1).sum(-1).max())
+
+
 def activation_estimate(cfg: TrainConfig) -> tuple[int, int]:
     """(parameters, activation bytes) of `cfg`'s model at batch 1 (module docstring)."""
     with torch.device("meta"):
         model = build_model(cfg.model)
     model.train()
+    cpu_batch = synthetic_inputs(cfg, 1)
+    if cfg.model.ppad is not None and cfg.model.ppad.perception == "camera":
+        most = _most_seen_queries(cfg, cpu_batch)
+        for module in model.modules():
+            if isinstance(module, SpatialCrossAttention):
+                module.meta_max_len = most
     params = {p.untyped_storage()._cdata for p in model.parameters()}
     seen: dict[int, int] = {}
 
@@ -169,7 +186,7 @@ def activation_estimate(cfg: TrainConfig) -> tuple[int, int]:
             seen[storage._cdata] = storage.nbytes()
         return t
 
-    batch = synthetic_inputs(cfg, 1).to("meta")
+    batch = cpu_batch.to("meta")
     with torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t):
         model(batch)
     return sum(p.numel() for p in model.parameters()), sum(seen.values())
@@ -230,6 +247,6 @@ def format_network_bench(r: NetworkBench) -> str:
             f"  training {r.train_samples_per_s:.2f} samples/s at batch {r.train_batch} "
             "(forward, loss, backward, AdamW)",
             f"size: {r.large_config} at batch 1: {r.large_params / 1e6:.1f} M parameters, "
-            f"activations <= {r.large_activation_gb:.1f} GB (meta device, upper bound)",
+            f"training activations {r.large_activation_gb:.1f} GB (meta device estimate)",
         ]
     )

@@ -69,6 +69,8 @@ class SpatialCrossAttention(nn.Module):
         super().__init__()
         self.cfg = cfg
         self.attention = MSDeformAttn(cfg)  # value/output projections and sampling heads
+        # on the meta device (sizes only) the most queries a camera sees; None: all of them
+        self.meta_max_len: int | None = None
 
     def forward(
         self,
@@ -97,8 +99,8 @@ class SpatialCrossAttention(nn.Module):
             query = query + query_pos
         seen = hit.any(-1).flatten(0, 1)  # (B N, Q): the camera sees the query
         counts = seen.sum(-1)  # (B N,)
-        if counts.is_meta:  # size estimates (`ppad bench model`): every camera sees every query
-            max_len = q
+        if counts.is_meta:  # size estimates (`ppad bench model`): hits cannot be read
+            max_len = self.meta_max_len if self.meta_max_len is not None else q
         else:
             max_len = int(counts.max()) if counts.numel() else 0
         slots = query.new_zeros(b * q, c)
