@@ -3,7 +3,7 @@
 `perception: oracle` isolates the planner: the prediction-planning module gets what a perfect
 perception stack would give it, so its own contribution (iterative vs one-shot, key-object
 attention, the losses) can be measured on a CPU in minutes. Inputs are the `Batch` GT fields;
-outputs are `SceneTokens`-ready tensors:
+the output is the planner's `SceneTokens`:
 
 - agent tokens: an MLP on each GT box (centre / grid extent, log size, sin/cos yaw, velocity,
   class one-hot); agent positions are the GT centres;
@@ -23,10 +23,11 @@ import torch
 from torch import nn
 
 from learned.bev_grid import BEVGridConfig, bev_cell_centres, bev_normalised_centres
+from learned.scene_tokens import SceneTokens
 from ppad_opt.data.batch import Batch
 from ppad_opt.types import DetectionClass, MapClass
 
-__all__ = ["OracleScene", "OracleSceneConfig", "OracleTokens", "rasterise_scene"]
+__all__ = ["OracleScene", "OracleSceneConfig", "rasterise_scene"]
 
 _SPEED_SCALE_MPS = 10.0  # velocities are divided by this before the MLP
 
@@ -41,20 +42,6 @@ class OracleSceneConfig:
     def __post_init__(self) -> None:
         if self.embed_dims < 1 or self.hidden_dims < 1:
             raise ValueError("OracleSceneConfig.embed_dims and hidden_dims must be >= 1")
-
-
-@dataclass(frozen=True)
-class OracleTokens:
-    """agent_queries (B, A, C), agent_xy (B, A, 2) [m], agent_valid (B, A); map_queries
-    (B, M, C), map_points (B, M, N, 2) [m], map_valid (B, M); bev (B, H W, C) row-major."""
-
-    agent_queries: torch.Tensor
-    agent_xy: torch.Tensor
-    agent_valid: torch.Tensor
-    map_queries: torch.Tensor
-    map_points: torch.Tensor
-    map_valid: torch.Tensor
-    bev: torch.Tensor
 
 
 def _segment_distance(p: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -131,7 +118,8 @@ class OracleScene(nn.Module):
         hi = like.new_tensor([g.x_range_m[1], g.y_range_m[1]])
         return lo, hi - lo
 
-    def forward(self, batch: Batch) -> OracleTokens:
+    def forward(self, batch: Batch, ego_status: torch.Tensor | None = None) -> SceneTokens:
+        """The planner's inputs from the GT of `batch`; ego_status (B, 9) is passed through."""
         dtype = batch.agent_center.dtype
         lo, span = self._extent(batch.agent_center)
         xy = batch.agent_center[..., :2]
@@ -171,7 +159,7 @@ class OracleScene(nn.Module):
             coords = bev_normalised_centres(g, raster.device, dtype).T.reshape(2, g.bev_h, g.bev_w)
             raster = torch.cat([raster, coords[None].expand(raster.shape[0], -1, -1, -1)], dim=1)
             bev = self.bev_conv(raster).flatten(2).transpose(1, 2)
-        return OracleTokens(
+        return SceneTokens(
             agent_queries=self.agent_mlp(agent_feat),
             agent_xy=xy,
             agent_valid=batch.agent_valid,
@@ -179,4 +167,6 @@ class OracleScene(nn.Module):
             map_points=pts,
             map_valid=batch.map_valid,
             bev=bev,
+            grid=self.grid,
+            ego_status=ego_status,
         )

@@ -116,12 +116,7 @@ class PPAD(nn.Module):
         """The planner's inputs and the perception outputs (None in oracle mode)."""
         status = batch.ego_status if self.ego_status_in_planner else None
         if self.oracle is not None:
-            o = self.oracle(batch)
-            tokens = SceneTokens(
-                o.agent_queries, o.agent_xy, o.agent_valid, o.map_queries, o.map_points,
-                o.map_valid, o.bev, self.grid, status,
-            )  # fmt: skip
-            return tokens, None, None
+            return self.oracle(batch, status), None, None
         assert self.camera is not None and self.detection is not None and self.map_head is not None
         if batch.images is None:
             raise ValueError(

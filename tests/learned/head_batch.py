@@ -7,6 +7,7 @@ from collections.abc import Sequence
 import torch
 
 from ppad_opt.data.batch import Batch
+from tests.learned.synthetic_batch import synthetic_batch
 
 __all__ = ["make_batch"]
 
@@ -49,32 +50,9 @@ def make_batch(
             points[i, j] = torch.as_tensor(pts, dtype=torch.float32)
             map_label[i, j] = int(cls)
             map_valid[i, j] = True
-    eye = torch.eye(4).expand(b, 2, 4, 4).clone()
-    return Batch(
-        sample_token=tuple(f"s{i}" for i in range(b)),
-        command=z(b, dtype=torch.int64),
-        fut_valid=torch.ones(b, dtype=torch.bool),
-        ego_fut_xy=z(b, t, 2),
-        ego_fut_valid=torch.ones(b, t, dtype=torch.bool),
-        ego_past_xy=z(b, 2, 2),
-        ego_past_valid=torch.ones(b, 2, dtype=torch.bool),
-        ego_status=z(b, 9),
-        can_bus=z(b, 18),
-        agent_center=center,
-        agent_size_wlh=size,
-        agent_yaw=yaw,
-        agent_velocity=velocity,
-        agent_velocity_valid=vel_valid,
-        agent_label=label,
-        agent_valid=valid,
-        agent_fut_xy=z(b, a, t, 2),
-        agent_fut_yaw=z(b, a, t),
-        agent_fut_valid=z(b, a, t, dtype=torch.bool),
-        map_points=points,
-        map_label=map_label,
-        map_valid=map_valid,
-        queue_to_current=eye,
-        queue_valid=torch.ones(b, 2, dtype=torch.bool),
-        lidar2img=torch.eye(4).expand(b, 2, 6, 4, 4).clone(),
-        images=None,
-    )
+    return synthetic_batch(
+        b=b, a=a, m=m, n=n, t=t,
+        agent_center=center, agent_size_wlh=size, agent_yaw=yaw, agent_velocity=velocity,
+        agent_velocity_valid=vel_valid, agent_label=label, agent_valid=valid,
+        map_points=points, map_label=map_label, map_valid=map_valid,
+    )  # fmt: skip

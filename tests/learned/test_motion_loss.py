@@ -10,6 +10,7 @@ import torch
 
 from learned.motion_loss import MotionLossConfig, best_modes, motion_loss
 from ppad_opt.data.batch import Batch
+from tests.learned.synthetic_batch import synthetic_batch
 
 T, K = 6, 3
 CFG = MotionLossConfig()
@@ -19,37 +20,8 @@ POS, NEG = 0.25 * 0.25 * LN2, 0.75 * 0.25 * LN2
 
 
 def make_batch(b: int = 1, a: int = 2, **fields: torch.Tensor) -> Batch:
-    """A Batch of zeros / padding (no agents, no map), then `fields`."""
-    z = torch.zeros
-    base = {
-        "sample_token": tuple(f"s{i}" for i in range(b)),
-        "command": z(b, dtype=torch.long),
-        "fut_valid": torch.ones(b, dtype=torch.bool),
-        "ego_fut_xy": z(b, T, 2),
-        "ego_fut_valid": torch.ones(b, T, dtype=torch.bool),
-        "ego_past_xy": z(b, 2, 2),
-        "ego_past_valid": torch.ones(b, 2, dtype=torch.bool),
-        "ego_status": z(b, 9),
-        "can_bus": z(b, 18),
-        "agent_center": z(b, a, 3),
-        "agent_size_wlh": z(b, a, 3),
-        "agent_yaw": z(b, a),
-        "agent_velocity": z(b, a, 2),
-        "agent_velocity_valid": z(b, a, dtype=torch.bool),
-        "agent_label": torch.full((b, a), -1),
-        "agent_valid": z(b, a, dtype=torch.bool),
-        "agent_fut_xy": z(b, a, T, 2),
-        "agent_fut_yaw": z(b, a, T),
-        "agent_fut_valid": z(b, a, T, dtype=torch.bool),
-        "map_points": z(b, 1, 20, 2),
-        "map_label": torch.full((b, 1), -1),
-        "map_valid": z(b, 1, dtype=torch.bool),
-        "queue_to_current": torch.eye(4).expand(b, 1, 4, 4).clone(),
-        "queue_valid": torch.ones(b, 1, dtype=torch.bool),
-        "lidar2img": torch.eye(4).expand(b, 1, 1, 4, 4).clone(),
-        "images": None,
-    }
-    return Batch(**{**base, **fields})
+    """A Batch of zeros / padding (no agents, one padded map element), then `fields`."""
+    return synthetic_batch(b=b, a=a, m=1, n=20, t=T, **fields)
 
 
 def gt_agent_driving_forward(center=(3.0, 10.0), valid=None) -> Batch:

@@ -21,6 +21,7 @@ from learned.planning_losses import (
 )
 from ppad_opt.data.batch import Batch
 from ppad_opt.types import Command, DetectionClass, MapClass
+from tests.learned.synthetic_batch import synthetic_batch
 
 T = 6
 CFG = PlanningLossConfig()
@@ -28,37 +29,10 @@ CAR, PEDESTRIAN = int(DetectionClass.CAR), int(DetectionClass.PEDESTRIAN)
 
 
 def make_batch(b: int = 1, a: int = 2, m: int = 2, n: int = 20, **fields: torch.Tensor) -> Batch:
-    """A Batch of zeros / padding (no agents, no map, all ego steps valid), then `fields`."""
-    z, f = torch.zeros, torch.float32
-    base = {
-        "sample_token": tuple(f"s{i}" for i in range(b)),
-        "command": torch.full((b,), int(Command.STRAIGHT)),
-        "fut_valid": torch.ones(b, dtype=torch.bool),
-        "ego_fut_xy": z(b, T, 2),
-        "ego_fut_valid": torch.ones(b, T, dtype=torch.bool),
-        "ego_past_xy": z(b, 2, 2),
-        "ego_past_valid": torch.ones(b, 2, dtype=torch.bool),
-        "ego_status": z(b, 9),
-        "can_bus": z(b, 18),
-        "agent_center": z(b, a, 3),
-        "agent_size_wlh": z(b, a, 3),
-        "agent_yaw": z(b, a),
-        "agent_velocity": z(b, a, 2),
-        "agent_velocity_valid": z(b, a, dtype=torch.bool),
-        "agent_label": torch.full((b, a), -1),
-        "agent_valid": z(b, a, dtype=torch.bool),
-        "agent_fut_xy": z(b, a, T, 2),
-        "agent_fut_yaw": z(b, a, T),
-        "agent_fut_valid": z(b, a, T, dtype=torch.bool),
-        "map_points": z(b, m, n, 2),
-        "map_label": torch.full((b, m), -1),
-        "map_valid": z(b, m, dtype=torch.bool),
-        "queue_to_current": torch.eye(4, dtype=f).expand(b, 1, 4, 4).clone(),
-        "queue_valid": torch.ones(b, 1, dtype=torch.bool),
-        "lidar2img": torch.eye(4, dtype=f).expand(b, 1, 1, 4, 4).clone(),
-        "images": None,
-    }
-    return Batch(**{**base, **fields})
+    """A Batch of zeros / padding (no agents, no map, all ego steps valid, command STRAIGHT),
+    then `fields`."""
+    fields.setdefault("command", torch.full((b,), int(Command.STRAIGHT)))
+    return synthetic_batch(b=b, a=a, m=m, n=n, t=T, **fields)
 
 
 def straight_plan(step_m: float = 1.0, heading_deg: float = 90.0) -> torch.Tensor:
