@@ -22,21 +22,31 @@ Choices where the paper is silent:
   the row attends to all keys (so the softmax is defined) and `KeyObjectAttention` returns 0
   for that sample's queries, i.e. no information from padding.
 - Algorithm 1 expands the mask to the heads with `repeat(num_head, 1, 1)`, which mixes up the
-  (batch, head) order of `nn.MultiheadAttention` for a batch > 1; here `repeat_interleave` puts
-  head h of sample b at row b * heads + h, as PyTorch expects.
+  (batch, head) order of `nn.MultiheadAttention` for a batch > 1; here every head of sample b
+  reads sample b's mask (`nn.MultiheadAttention`'s `repeat_interleave` order).
 - `query_pos` / `key_pos` are added to the query / key (not to the value), as in mmcv's
   attention layers. The output has no residual and no normalisation: callers add them.
+
+Computation: the masks of all ranges come from one distance matrix in one pass
+(`key_object_masks`; a caller whose queries of several modules share the keys passes them in
+precomputed), and the R attention layers run as one batched attention with their own weights
+(`planning_blocks.summed_attention`: R x heads heads, the sum over ranges one output
+projection). That is the sum of the R `nn.MultiheadAttention` calls up to float rounding; in
+training their attention dropout is drawn in one call instead of R (same distribution).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import cast
 
 import torch
 from torch import nn
 
-__all__ = ["KeyObjectAttention", "key_distances", "key_object_mask"]
+from learned.planning_blocks import cross_attention, summed_attention
+
+__all__ = ["KeyObjectAttention", "key_distances", "key_object_mask", "key_object_masks"]
 
 
 def _check_positions(query_xy: torch.Tensor, key_xy: torch.Tensor, key_valid: torch.Tensor) -> None:
@@ -79,19 +89,25 @@ def key_distances(query_xy: torch.Tensor, key_xy: torch.Tensor) -> torch.Tensor:
 
 
 @torch.no_grad()
-def _mask_from_distances(
-    dist: torch.Tensor | None, max_dist_m: float, key_valid: torch.Tensor, num_queries: int
+def _masks_from_distances(
+    dist: torch.Tensor | None,
+    ranges_m: Sequence[float],
+    key_valid: torch.Tensor,
+    num_queries: int,
 ) -> torch.Tensor:
-    """The mask of `key_object_mask` from precomputed (B, Lq, Lk) distances (None: inf range)."""
-    invalid = ~key_valid[:, None, :]  # (B, 1, Lk)
-    shape = (key_valid.shape[0], num_queries, key_valid.shape[1])
-    if dist is None or math.isinf(max_dist_m):
+    """(B, R, Lq, Lk) bool, the mask of `key_object_mask` for each range s of ranges_m, from
+    precomputed (B, Lq, Lk) distances (None: every range is inf)."""
+    b, lk = key_valid.shape
+    invalid = ~key_valid[:, None, None, :]  # (B, 1, 1, Lk)
+    shape = (b, len(ranges_m), num_queries, lk)
+    if dist is None:
         mask = invalid.expand(shape)
-    else:
-        mask = (dist > max_dist_m) | invalid
+    else:  # an inf range masks no valid key (dist > inf is False), the plain validity mask
+        limits = dist.new_tensor(ranges_m)[:, None, None]  # (R, 1, 1)
+        mask = (dist[:, None] > limits) | invalid
         empty = mask.all(dim=-1, keepdim=True)  # nothing valid within range: all valid keys
-        mask = torch.where(empty, invalid.expand(shape), mask)
-    no_valid = invalid.all(dim=-1, keepdim=True)  # (B, 1, 1) no valid key at all: all keys
+        mask = torch.where(empty, invalid, mask)
+    no_valid = invalid.all(dim=-1, keepdim=True)  # (B, 1, 1, 1) no valid key at all: all keys
     return mask & ~no_valid
 
 
@@ -108,10 +124,26 @@ def key_object_mask(
     with no valid key within s is the validity mask alone; if a sample has no valid key at
     all, its rows mask nothing (`KeyObjectAttention` then zeroes those queries' outputs).
     """
+    return key_object_masks(query_xy, key_xy, (max_dist_m,), key_valid)[:, 0]
+
+
+@torch.no_grad()
+def key_object_masks(
+    query_xy: torch.Tensor,
+    key_xy: torch.Tensor,
+    ranges_m: Sequence[float],
+    key_valid: torch.Tensor,
+) -> torch.Tensor:
+    """(B, R, Lq, Lk) bool: `key_object_mask` for each range s of ranges_m (R ranges), from
+    one distance matrix (none when every range is inf)."""
     _check_positions(query_xy, key_xy, key_valid)
-    _check_range(max_dist_m)
-    dist = None if math.isinf(max_dist_m) else key_distances(query_xy, key_xy)
-    return _mask_from_distances(dist, max_dist_m, key_valid, query_xy.shape[1])
+    if not ranges_m:
+        raise ValueError("ranges_m must name at least one range")
+    for r in ranges_m:
+        _check_range(r)
+    finite = any(not math.isinf(r) for r in ranges_m)
+    dist = key_distances(query_xy, key_xy) if finite else None
+    return _masks_from_distances(dist, ranges_m, key_valid, query_xy.shape[1])
 
 
 class KeyObjectAttention(nn.Module):
@@ -139,19 +171,20 @@ class KeyObjectAttention(nn.Module):
         self.num_heads = num_heads
         self.ranges_m = ranges
         self.attentions = nn.ModuleList(
-            nn.MultiheadAttention(embed_dims, num_heads, dropout=dropout, batch_first=True)
-            for _ in ranges
+            cross_attention(embed_dims, num_heads, dropout) for _ in ranges
         )
+
+    def range_masks(
+        self, query_xy: torch.Tensor, key_xy: torch.Tensor, key_valid: torch.Tensor
+    ) -> torch.Tensor:
+        """(B, R, Lq, Lk) bool: `key_object_masks` for this module's ranges."""
+        return key_object_masks(query_xy, key_xy, self.ranges_m, key_valid)
 
     def masks(
         self, query_xy: torch.Tensor, key_xy: torch.Tensor, key_valid: torch.Tensor
     ) -> list[torch.Tensor]:
-        """One (B, Lq, Lk) bool mask per range (`key_object_mask`; distances computed once)."""
-        _check_positions(query_xy, key_xy, key_valid)
-        finite = any(not math.isinf(r) for r in self.ranges_m)
-        dist = key_distances(query_xy, key_xy) if finite else None
-        lq = query_xy.shape[1]
-        return [_mask_from_distances(dist, r, key_valid, lq) for r in self.ranges_m]
+        """One (B, Lq, Lk) bool mask per range (`range_masks` split by range)."""
+        return list(self.range_masks(query_xy, key_xy, key_valid).unbind(dim=1))
 
     def forward(
         self,
@@ -162,12 +195,15 @@ class KeyObjectAttention(nn.Module):
         key_valid: torch.Tensor,
         query_pos: torch.Tensor | None = None,
         key_pos: torch.Tensor | None = None,
+        masks: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """(B, Lq, C): the summed attention outputs (no residual).
 
         query: (B, Lq, C); key: (B, Lk, C), also the value; query_xy: (B, Lq, 2) [m];
         key_xy: (B, Lk, 2) or (B, Lk, P, 2) [m]; key_valid: (B, Lk) bool; query_pos /
-        key_pos: (B, Lq, C) / (B, Lk, C) positional embeddings added to query / key.
+        key_pos: (B, Lq, C) / (B, Lk, C) positional embeddings added to query / key; masks:
+        `range_masks(query_xy, key_xy, key_valid)` when the caller has it already (a caller
+        whose queries share keys with another module's computes them once), else None.
         Queries of a sample without any valid key get 0.
         """
         c = self.embed_dims
@@ -183,11 +219,16 @@ class KeyObjectAttention(nn.Module):
             )
         q = query if query_pos is None else query + query_pos
         k = key if key_pos is None else key + key_pos
-        out = torch.zeros_like(query)
-        for mask, attn in zip(
-            self.masks(query_xy, key_xy, key_valid), self.attentions, strict=True
-        ):
-            heads_mask = mask.repeat_interleave(self.num_heads, dim=0)  # (B * heads, Lq, Lk)
-            out = out + attn(q, k, key, attn_mask=heads_mask, need_weights=False)[0]
-        has_key = key_valid.any(dim=1)[:, None, None]  # (B, 1, 1)
-        return torch.where(has_key, out, torch.zeros_like(out))
+        if masks is None:
+            masks = self.range_masks(query_xy, key_xy, key_valid)  # (B, R, Lq, Lk), True = masked
+        elif masks.dtype != torch.bool or masks.shape != (b, len(self.ranges_m), lq, key.shape[1]):
+            raise ValueError(
+                f"masks must be bool of shape ({b}, {len(self.ranges_m)}, {lq}, {key.shape[1]}), "
+                f"got {masks.dtype} {tuple(masks.shape)}"
+            )
+        # sum_{s in S} MHCA_s(q, k, M(p_q, p_k, s)), the R layers in one batched attention
+        layers = cast(list[nn.MultiheadAttention], list(self.attentions))
+        dropout_p = layers[0].dropout if self.training else 0.0
+        out = summed_attention(layers, q, k, key, masks, dropout_p)
+        no_key = ~key_valid.any(dim=1)[:, None, None]  # (B, 1, 1)
+        return out.masked_fill(no_key, 0.0)

@@ -24,10 +24,9 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from learned.bev_grid import xy_to_normalised
 from learned.deformable_attention import MSDeformAttn, MSDeformAttnConfig
 from learned.key_object_attention import KeyObjectAttention
-from learned.planning_blocks import mlp
+from learned.planning_blocks import Placement, mlp
 from learned.prediction_planning_config import PredictionPlanningConfig
 from learned.scene_tokens import SceneTokens
 
@@ -36,7 +35,7 @@ __all__ = ["PlanningLayer"]
 
 def _fold_modes(x: torch.Tensor, modes: int) -> torch.Tensor:
     """(B, ...) -> (B * K, ...): x repeated for each of the K agent modes (mode-minor)."""
-    return x[:, None].expand(x.shape[0], modes, *x.shape[1:]).reshape(-1, *x.shape[1:])
+    return x.repeat_interleave(modes, dim=0)
 
 
 class PlanningLayer(nn.Module):
@@ -70,37 +69,39 @@ class PlanningLayer(nn.Module):
     def forward(
         self,
         ego: torch.Tensor,
-        ego_xy: torch.Tensor,
-        ego_pos: torch.Tensor,
+        ego_at: Placement,
         agents: torch.Tensor,
-        agent_xy: torch.Tensor,
-        agent_pos: torch.Tensor,
+        agents_at: Placement,
         tokens: SceneTokens,
         map_pos: torch.Tensor,
+        map_masks: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor | None, torch.Tensor]:
         """Plan the next waypoints of every ego mode.
 
-        ego: (B, 3, C) ego queries; ego_xy: (B, 3, 2) [m] p_E^t, the ego's position at the
-        start of this iteration (detached); ego_pos: (B, 3, C) its embedding; agents:
-        (B, A, K, C) agent-mode queries after this iteration's Prediction process; agent_xy:
-        (B, A, K, 2) [m] their predicted positions p_A^{t+1} (detached); agent_pos:
-        (B, A, K, C) their embeddings; tokens: the scene; map_pos: (B, M, C).
+        ego: (B, 3, C) ego queries; ego_at: (B, 3) `Placement` of p_E^t, the ego's positions at
+        the start of this iteration; agents: (B, K, A, C) agent-mode queries after this
+        iteration's Prediction process, mode-major (agents[:, k] is A^k of eq. 1); agents_at:
+        (B, K, A) `Placement` of their predicted positions p_A^{t+1}; tokens: the scene;
+        map_pos: (B, M, C); map_masks: optional (B, R, 3, M) key-object masks of ego_at.xy
+        against the map (`KeyObjectAttention.range_masks`), computed here when None.
         Returns the next ego queries (B, 3, C) (None without an update MLP) and the offsets
         (B, 3, T / N, 2) [m] per step.
         """
-        ego_xy, agent_xy = ego_xy.detach(), agent_xy.detach()
         b, e, c = ego.shape
         e1 = ego
         if self.agent_attn is not None:
-            k = agents.shape[2]
+            # eq. 1, E^k = KeyObjectAttention(E, A^k) for every mode k at once: the K modes
+            # folded into the batch (row b * K + k), the ego repeated for each
+            k = agents.shape[1]
+            folded = agents_at.flatten(0, 1)  # (B * K, A)
             y = self.agent_attn(
                 _fold_modes(ego, k),
-                agents.transpose(1, 2).flatten(0, 1),  # (B * K, A, C)
-                _fold_modes(ego_xy, k),
-                agent_xy.transpose(1, 2).flatten(0, 1),
+                agents.flatten(0, 1),  # (B * K, A, C)
+                _fold_modes(ego_at.xy, k),
+                folded.xy,
                 _fold_modes(tokens.agent_valid, k),
-                query_pos=_fold_modes(ego_pos, k),
-                key_pos=agent_pos.transpose(1, 2).flatten(0, 1),
+                query_pos=_fold_modes(ego_at.embed, k),
+                key_pos=folded.embed,
             ).view(b, k, e, c)
             e1 = self.agent_norm(ego + self.dropout(y.amax(dim=1) + y.mean(dim=1)))  # eq. 2
         e2 = e1
@@ -108,11 +109,12 @@ class PlanningLayer(nn.Module):
             y = self.map_attn(
                 e1,
                 tokens.map_queries,
-                ego_xy,
+                ego_at.xy,
                 tokens.map_points,
                 tokens.map_valid,
-                query_pos=ego_pos,
+                query_pos=ego_at.embed,
                 key_pos=map_pos,
+                masks=map_masks,
             )
             e2 = self.map_norm(e1 + self.dropout(y))  # eq. 3
         e3 = e2
@@ -121,9 +123,9 @@ class PlanningLayer(nn.Module):
             y = self.bev_attn(
                 e2,
                 tokens.bev,
-                reference_points=xy_to_normalised(ego_xy, grid),
+                reference_points=ego_at.uv,
                 spatial_shapes=[(grid.bev_h, grid.bev_w)],
-                query_pos=ego_pos,
+                query_pos=ego_at.embed,
             )
             e3 = self.bev_norm(y)  # eq. 4 (MSDeformAttn adds the residual itself)
         h = torch.cat([e1, e2, e3], dim=-1)

@@ -22,6 +22,14 @@ the last iteration an MLP scores the agent modes.
 Noisy trajectory (§3.4): `forward(tokens, ego_start_override=noisy)` starts every iteration's
 ego at the noisy GT position instead of the model's own plan; see `PredictionPlanningOutput`
 for what is returned then.
+
+Computation (the same function, arranged for fewer and larger tensor operations): the agent
+modes are held mode-major, (B, K, A), so eq. 1's per-mode attention folds the modes into the
+batch without copies; each new set of positions is normalised and embedded once
+(`planning_blocks.Placement`), the agents' after their update serving this Planning process
+and the next Prediction process; the key-object masks against the map of both processes come
+from one distance matrix per iteration; each key-object attention runs its ranges as one
+batched attention (`planning_blocks.summed_attention`).
 """
 
 from __future__ import annotations
@@ -29,6 +37,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from learned.key_object_attention import key_object_masks
 from learned.planning_blocks import EgoQueries, PositionEmbedding, mlp
 from learned.planning_process import PlanningLayer
 from learned.prediction_planning_config import (
@@ -93,8 +102,11 @@ class PredictionPlanning(nn.Module):
         grid = tokens.grid
         map_pos = self.pos_embed(tokens.map_points.mean(dim=2), grid)  # (B, M, C) centroids
 
-        agent_xy = tokens.agent_xy.detach()[:, :, None].expand(b, a, k, 2)  # current positions
-        queries = (tokens.agent_queries[:, :, None] + self.agent_mode_embed).flatten(1, 2)
+        # The agent modes are held mode-major, (B, K, A, ...), so A^k of eq. 1 is [:, k]; the
+        # outputs are agent-major (B, A, K, ...) as `PredictionPlanningOutput` documents.
+        agent_xy = tokens.agent_xy.detach()[:, None].expand(b, k, a, 2)  # current positions
+        agents_at = self.pos_embed.place(agent_xy, grid)
+        queries = (tokens.agent_queries[:, None] + self.agent_mode_embed[:, None]).flatten(1, 2)
         ego = self.ego_queries(b, tokens.ego_status)
         ego_xy = agent_xy.new_zeros(b, e, 2)  # the ego starts at the origin
         agent_steps: list[torch.Tensor] = []
@@ -104,28 +116,24 @@ class PredictionPlanning(nn.Module):
             t0 = i * s
             if override is not None and t0 > 0:
                 ego_xy = override[:, None, t0 - 1].expand(b, e, 2)
-            ego_pos = self.pos_embed(ego_xy, grid)
+            ego_at = self.pos_embed.place(ego_xy, grid)
+            agent_map_masks = ego_map_masks = None
+            if cfg.interactions.map:  # both processes' key-object masks on the map, at once
+                map_masks = key_object_masks(
+                    torch.cat([agents_at.xy.flatten(1, 2), ego_xy], dim=1),
+                    tokens.map_points,
+                    cfg.ranges_m,
+                    tokens.map_valid,
+                )
+                agent_map_masks, ego_map_masks = map_masks.split([k * a, e], dim=2)
             queries, a_off = self.prediction[i](
-                queries,
-                self.pos_embed(agent_xy, grid).flatten(1, 2),
-                agent_xy.flatten(1, 2),
-                ego,
-                ego_pos,
-                tokens,
-                map_pos,
+                queries, agents_at.flatten(1, 2), ego, ego_at, tokens, map_pos, agent_map_masks
             )
-            a_off = a_off.view(b, a, k, s, 2)
-            agent_xy = agent_xy + a_off.detach().sum(dim=3)  # p_A^{t + T/N}
-            agent_modes = queries.view(b, a, k, c)
+            a_off = a_off.view(b, k, a, s, 2)
+            # p_A^{t + T/N}, read by this Planning process and the next Prediction process
+            agents_at = self.pos_embed.place(agents_at.xy + a_off.detach().sum(dim=3), grid)
             next_ego, e_off = self.planning[i](
-                ego,
-                ego_xy,
-                ego_pos,
-                agent_modes,
-                agent_xy,
-                self.pos_embed(agent_xy, grid),
-                tokens,
-                map_pos,
+                ego, ego_at, queries.view(b, k, a, c), agents_at, tokens, map_pos, ego_map_masks
             )
             ego_starts.append(_step_starts(ego_xy, e_off, override, t0))
             agent_steps.append(a_off)
@@ -134,13 +142,14 @@ class PredictionPlanning(nn.Module):
             if next_ego is not None:
                 ego = next_ego
 
-        agent_offsets = torch.cat(agent_steps, dim=3)  # (B, A, K, T, 2)
+        # (B, K, A, T, 2) -> (B, A, K, T, 2)
+        agent_offsets = torch.cat(agent_steps, dim=3).transpose(1, 2).contiguous()
         ego_offsets = torch.cat(ego_steps, dim=2)  # (B, 3, T, 2)
-        final = queries.view(b, a, k, c)
+        mode_logits = self.mode_score(queries).view(b, k, a).transpose(1, 2).contiguous()
         return PredictionPlanningOutput(
             agent_offsets=agent_offsets,
             agent_trajectories=tokens.agent_xy.detach()[:, :, None, None] + agent_offsets.cumsum(3),
-            agent_mode_logits=self.mode_score(final).squeeze(-1),
+            agent_mode_logits=mode_logits,
             ego_offsets=ego_offsets,
             ego_plans=ego_offsets.cumsum(dim=2),
             ego_start_xy=torch.cat(ego_starts, dim=2),

@@ -22,10 +22,9 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from learned.bev_grid import xy_to_normalised
 from learned.deformable_attention import MSDeformAttn, MSDeformAttnConfig
 from learned.key_object_attention import KeyObjectAttention
-from learned.planning_blocks import FeedForward, mlp
+from learned.planning_blocks import FeedForward, Placement, cross_attention, mlp, summed_attention
 from learned.prediction_planning_config import PredictionPlanningConfig
 from learned.scene_tokens import SceneTokens
 
@@ -45,7 +44,7 @@ class PredictionLayer(nn.Module):
         self.map_attn: KeyObjectAttention | None = None
         self.bev_attn: MSDeformAttn | None = None
         if inter.ego_agent:
-            self.ego_attn = nn.MultiheadAttention(c, heads, dropout=drop, batch_first=True)
+            self.ego_attn = cross_attention(c, heads, drop)
             self.ego_norm = nn.LayerNorm(c)
         if inter.map:
             self.map_attn = KeyObjectAttention(c, heads, cfg.ranges_m, drop)
@@ -59,35 +58,41 @@ class PredictionLayer(nn.Module):
     def forward(
         self,
         queries: torch.Tensor,
-        query_pos: torch.Tensor,
-        query_xy: torch.Tensor,
+        at: Placement,
         ego: torch.Tensor,
-        ego_pos: torch.Tensor,
+        ego_at: Placement,
         tokens: SceneTokens,
         map_pos: torch.Tensor,
+        map_masks: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Update the agent-mode queries and predict their next offsets.
 
-        queries: (B, L, C) agent-mode queries (L = A * K, agent-major); query_pos: (B, L, C)
-        embedding of query_xy; query_xy: (B, L, 2) [m] current predicted positions (detached:
-        mask centres and BEV reference points); ego: (B, 3, C) latest ego queries; ego_pos:
-        (B, 3, C) embedding of the ego's current positions; tokens: the scene; map_pos:
-        (B, M, C) map position embeddings.
+        queries: (B, L, C) agent-mode queries (L = A * K; any order, every step is per query);
+        at: (B, L) `Placement` of their current predicted positions (mask centres, BEV
+        reference points, position embeddings); ego: (B, 3, C) latest ego queries; ego_at:
+        (B, 3) `Placement` of the ego's current positions (its embedding is read); tokens: the
+        scene; map_pos: (B, M, C) map position embeddings; map_masks: optional (B, R, L, M)
+        key-object masks of at.xy against the map (`KeyObjectAttention.range_masks`), computed
+        here when None.
         Returns the updated queries (B, L, C) and offsets (B, L, T / N, 2) [m] per step.
         """
-        query_xy = query_xy.detach()
-        if self.ego_attn is not None:
-            y = self.ego_attn(queries + query_pos, ego + ego_pos, ego, need_weights=False)[0]
+        query_pos = at.embed
+        if self.ego_attn is not None:  # agents <- ego: one cross-attention layer
+            drop = self.ego_attn.dropout if self.training else 0.0
+            y = summed_attention(
+                [self.ego_attn], queries + query_pos, ego + ego_at.embed, ego, None, drop
+            )
             queries = self.ego_norm(queries + self.dropout(y))
         if self.map_attn is not None:
             y = self.map_attn(
                 queries,
                 tokens.map_queries,
-                query_xy,
+                at.xy,
                 tokens.map_points,
                 tokens.map_valid,
                 query_pos=query_pos,
                 key_pos=map_pos,
+                masks=map_masks,
             )
             queries = self.map_norm(queries + self.dropout(y))
         if self.bev_attn is not None:
@@ -95,7 +100,7 @@ class PredictionLayer(nn.Module):
             y = self.bev_attn(
                 queries,
                 tokens.bev,
-                reference_points=xy_to_normalised(query_xy, grid),
+                reference_points=at.uv,
                 spatial_shapes=[(grid.bev_h, grid.bev_w)],
                 query_pos=query_pos,
             )

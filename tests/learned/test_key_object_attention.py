@@ -10,7 +10,12 @@ import pytest
 import torch
 from torch import nn
 
-from learned.key_object_attention import KeyObjectAttention, key_distances, key_object_mask
+from learned.key_object_attention import (
+    KeyObjectAttention,
+    key_distances,
+    key_object_mask,
+    key_object_masks,
+)
 
 C, HEADS = 16, 2
 
@@ -158,3 +163,100 @@ def test_invalid_arguments_raise():
     koa = KeyObjectAttention(C, HEADS)
     with pytest.raises(ValueError, match="query"):
         koa(torch.zeros(1, 2, C + 1), torch.zeros(1, 3, C), q, k, valid)
+
+
+def _per_range_loop(koa, query, key, q_xy, k_xy, valid, q_pos, k_pos):
+    """The sum over ranges written out: one nn.MultiheadAttention call per range with its mask
+    expanded to the heads (the original implementation)."""
+    q, k = query + q_pos, key + k_pos
+    out = torch.zeros_like(query)
+    for s, attn in zip(koa.ranges_m, koa.attentions, strict=True):
+        mask = key_object_mask(q_xy, k_xy, s, valid).repeat_interleave(koa.num_heads, dim=0)
+        out = out + attn(q, k, key, attn_mask=mask, need_weights=False)[0]
+    return torch.where(valid.any(dim=1)[:, None, None], out, torch.zeros_like(out))
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("ranges", [(math.inf, 15.0, 7.5), (math.inf,), (12.0, 4.0)])
+@pytest.mark.parametrize(("b", "points"), [(1, None), (3, None), (3, 4)])
+def test_batched_ranges_equal_the_per_range_loop(b, points, ranges, dtype):
+    torch.manual_seed(0)
+    koa = KeyObjectAttention(C, HEADS, ranges).to(dtype).eval()
+    gen = torch.Generator().manual_seed(13)
+    q_xy, k_xy, valid = _positions(gen, b, 9, 7, points)
+    if b == 3:
+        valid[1] = False  # a sample without any valid key
+    q_xy, k_xy = q_xy.to(dtype), k_xy.to(dtype)
+    query, key = torch.randn(b, 9, C, dtype=dtype), torch.randn(b, 7, C, dtype=dtype)
+    q_pos, k_pos = torch.randn(b, 9, C, dtype=dtype), torch.randn(b, 7, C, dtype=dtype)
+    want = _per_range_loop(koa, query, key, q_xy, k_xy, valid, q_pos, k_pos)
+    got = koa(query, key, q_xy, k_xy, valid, query_pos=q_pos, key_pos=k_pos)
+    tol = 1e-6 if dtype == torch.float32 else 1e-12
+    torch.testing.assert_close(got, want, rtol=0, atol=tol)
+    masks = koa.range_masks(q_xy, k_xy, valid)
+    given = koa(query, key, q_xy, k_xy, valid, query_pos=q_pos, key_pos=k_pos, masks=masks)
+    assert torch.equal(given, got)
+
+
+def test_batched_ranges_give_the_per_range_loop_gradients():
+    torch.manual_seed(0)
+    koa = KeyObjectAttention(C, HEADS).double().train()  # dropout 0: deterministic
+    gen = torch.Generator().manual_seed(2)
+    q_xy, k_xy, valid = _positions(gen, 2, 5, 6, 3)
+    grads = []
+    for run in (koa, lambda *args: _per_range_loop(koa, *args)):
+        koa.zero_grad()
+        inputs = [
+            torch.randn(*shape, dtype=torch.float64, generator=torch.Generator().manual_seed(i))
+            for i, shape in enumerate([(2, 5, C), (2, 6, C), (2, 5, C), (2, 6, C)])
+        ]
+        for x in inputs:
+            x.requires_grad_(True)
+        query, key, q_pos, k_pos = inputs
+        run(query, key, q_xy, k_xy, valid, q_pos, k_pos).sin().sum().backward()
+        grads.append([p.grad.clone() for p in koa.parameters()] + [x.grad for x in inputs])
+    for got, want in zip(*grads, strict=True):
+        torch.testing.assert_close(got, want, rtol=1e-10, atol=1e-12)
+
+
+def test_range_masks_stack_the_single_range_masks():
+    gen = torch.Generator().manual_seed(8)
+    koa = KeyObjectAttention(C, HEADS, (math.inf, 15.0, 7.5, 2.0))
+    for points in (None, 3):
+        q_xy, k_xy, valid = _positions(gen, 3, 5, 6, points)
+        valid[2] = False
+        masks = koa.range_masks(q_xy, k_xy, valid)
+        assert masks.shape == (3, 4, 5, 6) and masks.dtype == torch.bool
+        for r, s in enumerate(koa.ranges_m):
+            assert torch.equal(masks[:, r], key_object_mask(q_xy, k_xy, s, valid))
+        assert torch.equal(key_object_masks(q_xy, k_xy, koa.ranges_m, valid), masks)
+        assert all(torch.equal(m, masks[:, r]) for r, m in enumerate(koa.masks(q_xy, k_xy, valid)))
+
+
+def test_precomputed_masks_are_validated():
+    koa = KeyObjectAttention(C, HEADS)
+    q, k, valid = torch.zeros(1, 2, 2), torch.zeros(1, 3, 2), torch.ones(1, 3, dtype=torch.bool)
+    query, key = torch.zeros(1, 2, C), torch.zeros(1, 3, C)
+    with pytest.raises(ValueError, match="masks"):
+        koa(query, key, q, k, valid, masks=torch.zeros(1, 2, 2, 3, dtype=torch.bool))
+    with pytest.raises(ValueError, match="masks"):
+        koa(query, key, q, k, valid, masks=torch.zeros(1, 3, 2, 3))
+
+
+def test_attention_dropout_is_unbiased():
+    """In training the attention weights are dropped (one draw for all ranges): the outputs vary
+    from sample to sample, and their mean is the eval output."""
+    torch.manual_seed(0)
+    koa = KeyObjectAttention(C, HEADS, (math.inf, 10.0), dropout=0.5)
+    gen = torch.Generator().manual_seed(6)
+    q_xy, k_xy, valid = _positions(gen, 1, 3, 4, None)
+    valid[:, 0] = True
+    query, key = torch.randn(1, 3, C, generator=gen), torch.randn(1, 4, C, generator=gen)
+    n = 4000  # the same sample n times, each with its own draws
+    copies = [x.expand(n, *x.shape[1:]) for x in (query, key, q_xy, k_xy, valid)]
+    with torch.no_grad():
+        want = koa.eval()(query, key, q_xy, k_xy, valid)[0]
+        draws = koa.train()(*copies)
+    assert not torch.allclose(draws[0], draws[1])
+    assert torch.isfinite(draws).all()
+    torch.testing.assert_close(draws.mean(dim=0), want, rtol=0, atol=0.05 * want.abs().max())
