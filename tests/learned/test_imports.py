@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-import ast
 import subprocess
 import sys
 from pathlib import Path
+
+from tests.import_scan import module_imports
 
 LEARNED = Path(__file__).resolve().parents[2] / "learned"
 ALLOWED_PPAD = (
@@ -17,21 +18,11 @@ ALLOWED_PPAD = (
 )
 
 
-def _imports(path: Path) -> list[str]:
-    names = []
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-        if isinstance(node, ast.Import):
-            names += [a.name for a in node.names]
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            names.append(node.module)
-    return names
-
-
 def test_no_learned_module_imports_refine_or_other_ppad_packages():
     files = sorted(LEARNED.rglob("*.py"))
     assert len(files) > 5
     for path in files:
-        for name in _imports(path):
+        for name in module_imports(path):
             assert name.split(".")[0] != "refine", f"{path.name} imports {name}"
             if name.startswith("ppad_opt."):
                 assert name.startswith(ALLOWED_PPAD), f"{path.name} imports {name}"

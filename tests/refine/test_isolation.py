@@ -2,22 +2,13 @@
 
 from __future__ import annotations
 
-import ast
 import subprocess
 import sys
 from pathlib import Path
 
+from tests.import_scan import module_imports
+
 REFINE = Path(__file__).resolve().parents[2] / "refine"
-
-
-def _imports(path: Path) -> list[str]:
-    names = []
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-        if isinstance(node, ast.Import):
-            names += [a.name for a in node.names]
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            names.append(node.module)
-    return names
 
 
 def _modules() -> list[str]:
@@ -30,7 +21,7 @@ def test_no_refine_module_imports_torch_or_learned():
     files = sorted(REFINE.rglob("*.py"))
     assert len(files) > 10
     for path in files:
-        for name in _imports(path):
+        for name in module_imports(path):
             assert name.split(".")[0] not in ("torch", "learned"), f"{path.name} imports {name}"
 
 
