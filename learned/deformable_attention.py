@@ -92,10 +92,21 @@ def _check_inputs(
             f"attention_weights must have shape (B, Q, heads, L, P) = {tuple(loc.shape[:5])}, "
             f"got {tuple(attention_weights.shape)}"
         )
-    for name, t in (("sampling_locations", loc), ("attention_weights", attention_weights)):
-        if t.dtype != value.dtype:
-            raise ValueError(f"{name} has dtype {t.dtype}, value has {value.dtype}")
+    named = {"value": value, "sampling_locations": loc, "attention_weights": attention_weights}
+    for name, t in named.items():
+        if not t.is_floating_point():
+            raise ValueError(f"{name} must be a floating-point tensor, got {t.dtype}")
     return shapes
+
+
+def _kernel_dtype(*tensors: torch.Tensor) -> torch.dtype:
+    """The dtype `ms_deform_attn` computes in: the widest of the inputs, at least float32
+    (under bf16 autocast the projections give bfloat16 values and offsets; sampling locations
+    need float32's resolution, and mmcv's kernel samples in float32 too)."""
+    dtype = torch.float32
+    for t in tensors:
+        dtype = torch.promote_types(dtype, t.dtype)
+    return dtype
 
 
 def ms_deform_attn(
@@ -112,9 +123,28 @@ def ms_deform_attn(
     (B, Q, heads, L, P, 2) normalised (x, y) in [0, 1] of each level's map (module docstring;
     outside is allowed and reads zeros); attention_weights: (B, Q, heads, L, P), used as given
     (the caller normalises them). Returns (B, Q, heads * D), heads-major (head h's D channels
-    at h * D ... (h + 1) * D - 1). Same dtype and device as `value`.
+    at h * D ... (h + 1) * D - 1), on `value`'s device, in the widest dtype of the three
+    inputs and at least float32 (autocast off inside: bfloat16 inputs are sampled in float32).
     """
     shapes = _check_inputs(value, spatial_shapes, sampling_locations, attention_weights)
+    dtype = _kernel_dtype(value, sampling_locations, attention_weights)
+    device = value.device.type
+    if device in ("cpu", "cuda") and torch.is_autocast_enabled(device):
+        with torch.autocast(device, enabled=False):
+            return _sample(shapes, value.to(dtype), sampling_locations.to(dtype),
+                           attention_weights.to(dtype))  # fmt: skip
+    return _sample(
+        shapes, value.to(dtype), sampling_locations.to(dtype), attention_weights.to(dtype)
+    )
+
+
+def _sample(
+    shapes: list[tuple[int, int]],
+    value: torch.Tensor,
+    sampling_locations: torch.Tensor,
+    attention_weights: torch.Tensor,
+) -> torch.Tensor:
+    """`ms_deform_attn` on checked inputs of one dtype."""
     b, _, heads, d = value.shape
     _, q, _, n_levels, p, _ = sampling_locations.shape
     grids = 2.0 * sampling_locations - 1.0  # grid_sample's [-1, 1], align_corners=False
@@ -122,7 +152,8 @@ def ms_deform_attn(
     for level, value_l in enumerate(value.split([h * w for h, w in shapes], dim=1)):
         h, w = shapes[level]
         maps = value_l.flatten(2).transpose(1, 2).reshape(b * heads, d, h, w)
-        grid = grids[:, :, :, level].transpose(1, 2).flatten(0, 1)  # (B * heads, Q, P, 2)
+        # (B * heads, Q, P, 2), contiguous: grid_sample is about 2x slower on a strided grid
+        grid = grids[:, :, :, level].transpose(1, 2).reshape(b * heads, q, p, 2).contiguous()
         sampled.append(
             F.grid_sample(maps, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
         )  # (B * heads, D, Q, P)

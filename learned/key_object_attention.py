@@ -83,9 +83,14 @@ def key_distances(query_xy: torch.Tensor, key_xy: torch.Tensor) -> torch.Tensor:
     if k.ndim == 3:
         k = k[:, :, None]
     b, lk, p, _ = k.shape
-    # exact differences (the matrix-product form of cdist loses precision near thresholds)
-    dist = torch.cdist(q, k.reshape(b, lk * p, 2), compute_mode="donot_use_mm_for_euclid_dist")
-    return dist.view(b, q.shape[1], lk, p).amin(dim=-1)
+    # exact differences (the matrix-product form of cdist loses precision near thresholds);
+    # the minimum over points on squared distances, one square root per key (cdist on 2-D
+    # points is slower than these broadcasts on a CPU)
+    kx = k[..., 0].reshape(b, 1, lk * p)
+    ky = k[..., 1].reshape(b, 1, lk * p)
+    dx = q[..., 0:1] - kx  # (B, Lq, Lk * P)
+    dy = q[..., 1:2] - ky
+    return (dx * dx + dy * dy).view(b, q.shape[1], lk, p).amin(dim=-1).sqrt()
 
 
 @torch.no_grad()

@@ -121,6 +121,7 @@ class SpatialCrossAttention(nn.Module):
             out = ms_deform_attn(values, spatial_shapes, locations, weights)  # (B N, L', C)
             out = out * valid[..., None].to(out.dtype)
             offsets = (torch.arange(b, device=query.device) * q).repeat_interleave(n)
+            slots = out.new_zeros(b * q, c)  # out's dtype: float32 under bf16 autocast
             slots = slots.index_add(0, (order + offsets[:, None]).flatten(), out.flatten(0, 1))
         cams = seen.view(b, n, q).sum(1).clamp(min=1).to(query.dtype)  # (B, Q)
         slots = slots.view(b, q, c) / cams[..., None]

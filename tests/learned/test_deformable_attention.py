@@ -258,8 +258,24 @@ def test_mismatched_kernel_arguments_name_the_argument_and_shape():
         ValueError, match=r"attention_weights must have shape \(B, Q, heads, L, P\)"
     ):
         ms_deform_attn(value, shapes, loc, weights[..., :2])
-    with pytest.raises(ValueError, match=r"sampling_locations has dtype torch\.float64"):
-        ms_deform_attn(value, shapes, loc.double(), weights)
+    with pytest.raises(ValueError, match=r"sampling_locations must be a floating-point"):
+        ms_deform_attn(value, shapes, loc.long(), weights)
+
+
+def test_mixed_precision_inputs_are_sampled_in_the_widest_dtype_at_least_float32():
+    """bf16 autocast hands the kernel bfloat16 values and offsets: they are sampled in
+    float32 (the same numbers as float32 inputs rounded to bfloat16), autocast or not."""
+    value, shapes, loc, weights = _inputs(2, dtype=torch.float32)
+    low = [t.bfloat16() for t in (value, loc, weights)]
+    expected = ms_deform_attn(low[0].float(), shapes, low[1].float(), low[2].float())
+    out = ms_deform_attn(low[0], shapes, low[1], low[2])
+    assert out.dtype == torch.float32
+    torch.testing.assert_close(out, expected, rtol=0, atol=1e-6)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        inside = ms_deform_attn(low[0], shapes, loc, weights)
+    assert inside.dtype == torch.float32
+    torch.testing.assert_close(inside, ms_deform_attn(low[0].float(), shapes, loc, weights))
+    assert ms_deform_attn(value, shapes, loc.double(), weights).dtype == torch.float64
 
 
 def test_mismatched_module_arguments_name_the_argument_and_shape():

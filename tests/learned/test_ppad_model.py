@@ -106,6 +106,25 @@ def test_forward_loss_and_gradients(perception: str, b: int) -> None:
     assert model.plan(batch).shape == (b, 3, 6, 2)
 
 
+@pytest.mark.parametrize("perception", ["camera", "oracle"])
+def test_bf16_autocast_gives_the_float32_losses_and_float32_gradients(perception: str) -> None:
+    """`bf16: true` autocasts forward and loss (CUDA in training; the CPU's autocast here has
+    the same mixed bfloat16 / float32 inputs to every module). Eval mode: no dropout draws."""
+    torch.manual_seed(0)
+    model = PPAD(small_cfg(TINY, f"model.ppad.perception={perception}")).eval()
+    batch = scene_batch(2, images=perception == "camera")
+    full = model.loss(batch, model(batch))
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        low = model.loss(batch, model(batch))
+    assert low.terms.keys() == full.terms.keys()
+    for name, value in full.terms.items():
+        assert torch.isfinite(low.terms[name]), name
+        torch.testing.assert_close(low.terms[name].float(), value, rtol=0.05, atol=0.02, msg=name)
+    low.total.backward()
+    grads = [p.grad for p in model.parameters() if p.grad is not None]
+    assert grads and all(g.dtype == torch.float32 and torch.isfinite(g).all() for g in grads)
+
+
 def test_the_noisy_branch_runs_only_in_training() -> None:
     torch.manual_seed(0)
     model = PPAD(small_cfg(ORACLE)).eval()
