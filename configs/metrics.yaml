@@ -14,6 +14,7 @@ min_lidar_pts: 1 # [-] VAD LoadAnnotations3D keeps num_lidar_pts > 0 (grid only)
 uniad_vehicle_classes: [car, bus, construction_vehicle, bicycle, motorcycle, truck, trailer] # UniAD occflow only_vehicle
 box_category_prefixes: [vehicle., human.] # exact box detector classes (ours, as grid)
 heading_min_step_m: 1.0 # [m] segment heading held below this step (BEV-Planner)
+predicted_min_prob: 0.1 # [-] forecast modes with P(detection) x P(mode) below it are not obstacles (as refine)
 speed_bucket_edges_mps: [5.0, 10.0] # [m/s] speed slices 0-5, 5-10, 10+ (ours)
 knot_dt_s: 0.1 # [s] densification step for the kinematic checks (REFINE.md)
 kinematics:

@@ -34,14 +34,14 @@ collision_margin_m: 0.3 # [m] clearance added to each collision half-plane (ours
 swerve_max_m: 1.0 # [m] largest push per knot to pass an agent on another side (ours)
 boundary_margin_m: 0.2 # [m] clearance of the footprint from a boundary (ours)
 boundary_activation_m: 3.0 # [m] a boundary row is active this close (ours)
-scp_passes: 3 # [-] 1..3 QP solves, re-linearised around the last solution; stops at the first answer that passes the checks (most samples need one)
+scp_passes: 8 # [-] 1..8 QP solves, re-linearised around the last solution (acceleration bounds tightened where the re-check failed); stops at the first answer that passes the checks
 stop_freeze_speed_mps: 1.5 # [m/s] passes >= 2: the final knots slower than this keep one heading (a stopping car moves straight; at low speed kappa = a_lat / v^2)
 scp_speed_factor: 0.7 # [-] passes >= 2 bound lateral rows at this fraction of min(previous answer's, learned plan's) speed: curvature = a_lat / v^2 if it brakes further
 trust_region_m: 2.0 # [m] |p_k - p_lin_k| per axis on passes after the first
 backend: osqp # "osqp" (persistent OSQP, the fast path) | "qpsolvers" | "nlp"
 fcl_report: false # python-fcl discrete + continuous checks of the learned and the returned trajectory in the violation reports (slow: for reports, not the timed path)
 qp_solver: osqp # qpsolvers backend: any name in qpsolvers.available_solvers
-eps_abs: 1.0e-03 # [-] OSQP absolute tolerance (a solve that meets it but misses a hard row by > accept_tolerance continues once with eps / 10)
+eps_abs: 1.0e-03 # [-] OSQP absolute tolerance (a solve that meets it but misses a hard row by > accept_tolerance continues with eps / 10, then eps / 100)
 eps_rel: 1.0e-03 # [-] OSQP relative tolerance
 polishing: true # OSQP solution polishing
 osqp_alpha: 1.6 # [-] OSQP over-relaxation (its default; 1.8 saves ~15% iterations on the bench but fails a cold qpsolvers solve in tests/refine/test_backends.py)
@@ -49,3 +49,4 @@ osqp_adaptive_rho_tolerance: 2.0 # [-] OSQP rho update threshold (default 5; 2 n
 max_iter: 2000 # [-] OSQP iteration cap per pass (the deterministic limit)
 time_limit_s: 0.0 # [s] OSQP wall-clock limit per pass, 0 = none: a wall-clock limit makes answers depend on the machine's load; set it for real-time use
 accept_tolerance: 1.0e-03 # [row units] hard-row violation allowed on accepted results
+kinematic_fallback: true # an answer still failing the kinematic re-check after the last pass falls back to the learned plan (accepted = feasible); false returns it, flagged in its violation report

@@ -39,7 +39,7 @@ METRIC_TITLES: dict[str, tuple[str, str, bool]] = {
     "curb": ("curb (ego footprint crosses a road boundary)", "%", True),
 }
 
-_NAME_W = 26
+_NAME_W = 28
 _COL_W = 8
 
 
@@ -104,7 +104,8 @@ def _kinematics_block(results: Mapping[str, EvalResult]) -> list[str]:
     names = ("any", "any*", *(short.get(q, q) for q in KINEMATIC_QUANTITIES))
     width = _COL_W
     lines = [
-        "kinematic violations (plan densified to 0.1 s from the ego velocity at t0) [% of samples]",
+        "kinematic violations [% of samples] (raw: densified to 0.1 s from v0; refined: the",
+        "refiner's own knots when the plans carry them)",
         f"{'plan':<{_NAME_W}}" + "".join(f"{q:>{width}}" for q in names),
     ]
     for label, kind, res in _plan_rows(results):
@@ -115,6 +116,69 @@ def _kinematics_block(results: Mapping[str, EvalResult]) -> list[str]:
             f"{'-':>{width}}" if r is None else f"{100.0 * r:>{width}.1f}" for r in rates
         )
         lines.append(f"{label[:_NAME_W]:<{_NAME_W}}{cells}")
+    return lines
+
+
+_UNITS = {"speed": "m/s", "accel": "m/s2", "decel": "m/s2", "lat_accel": "m/s2",
+          "jerk": "m/s3", "curvature": "1/m", "yaw_rate": "rad/s"}  # fmt: skip
+
+
+def _sizes_block(results: Mapping[str, EvalResult]) -> list[str]:
+    """Mean excess over the limit of the samples that violate it, per quantity."""
+    short = {"lat_accel": "lat_acc", "curvature": "curv", "yaw_rate": "yawrate"}
+    lines = [
+        "kinematic violation sizes: mean excess over the limit where violated, in",
+        "  " + ", ".join(f"{short.get(q, q)} {u}" for q, u in _UNITS.items()),
+        f"{'plan':<{_NAME_W}}" + "".join(f"{short.get(q, q):>{_COL_W}}" for q in _UNITS),
+    ]
+    for label, kind, res in _plan_rows(results):
+        quantities = res.metrics["kinematics"][kind]["quantities"]
+        cells = [quantities[q]["mean_excess_when_violated"] for q in _UNITS]
+        lines.append(f"{label[:_NAME_W]:<{_NAME_W}}" + "".join(
+            f"{'-':>{_COL_W}}" if v is None else f"{v:>{_COL_W}.3f}" for v in cells))  # fmt: skip
+    return lines
+
+
+def _predicted_block(results: Mapping[str, EvalResult]) -> list[str]:
+    """Collisions with the plans' own forecasts, raw and refined ([] when none carries any)."""
+    rows = [(label, kind, res) for label, kind, res in _plan_rows(results)
+            if "predicted_collision" in res.metrics]  # fmt: skip
+    if not rows:
+        return []
+    prob = rows[0][2].metrics["predicted_collision"]["min_prob"]
+    hs = [k for k in rows[0][2].metrics["predicted_collision"][rows[0][1]]]
+    lines = [
+        "collision with predicted agents [% of samples hitting one by h]",
+        f"  (the plans' own forecasts, modes with P(det) x P(mode) >= {prob:g})",
+        f"{'plan':<{_NAME_W}}" + "".join(f"{h:>{_COL_W}}" for h in hs),
+    ]
+    for label, kind, res in rows:
+        rates = res.metrics["predicted_collision"][kind]
+        lines.append(f"{label[:_NAME_W]:<{_NAME_W}}" + "".join(_num(rates[h], True) for h in hs))
+    return lines
+
+
+def _refine_block(results: Mapping[str, EvalResult]) -> list[str]:
+    """Solver statuses, fallbacks, time and L2 shift of each refined plans file."""
+    lines: list[str] = []
+    for name, res in results.items():
+        r = res.metrics.get("refine")
+        if r is None:
+            continue
+        ms, shift, kin = r["refine_ms"], r["l2_shift_m"], r["kinematics_accepted"]
+        which = ", ".join(f"{q} {n}" for q, n in kin["per_quantity"].items() if n) or "none"
+        timing = (f"median {ms['median']:.1f} ms, p95 {ms['p95']:.1f} ms per sample"
+                  if ms["samples"] else "not recorded")  # fmt: skip
+        lines += [
+            f"refinement of {name}: {r['samples']} samples, {r['accepted']} accepted, "
+            f"{r['fallbacks']} fallbacks (rate {100.0 * r['fallback_rate']:.1f}%)",
+            f"  status: {', '.join(f'{k} {v}' for k, v in r['status_counts'].items())}",
+            f"  refine time: {timing}",
+            f"  L2 shift refined vs raw: mean {shift['all']['mean']:.3f} m, "
+            f"max {shift['all']['max']:.3f} m (all samples, fallbacks 0)",
+            f"  accepted plans still violating a kinematic limit: {kin['violating']} of "
+            f"{kin['samples']} ({which})",
+        ]
     return lines
 
 
@@ -154,8 +218,6 @@ def _summary_lines(results: Mapping[str, EvalResult]) -> list[str]:
             f"    dataset {data['version']}/{data['split']}, {data['samples']} samples "
             f"[{data['digest']}]"
         )
-        if m["samples"]["refine_status"]:
-            lines.append(f"    refine status: {m['samples']['refine_status']}")
     return lines
 
 
@@ -168,7 +230,8 @@ def compare_tables(results: Mapping[str, EvalResult], metrics: Sequence[str] = (
         raise ValueError("compare_tables: no results")
     blocks = [_summary_lines(results)]
     blocks += [_metric_block(results, key) for key in (metrics or tuple(METRIC_TITLES))]
-    blocks.append(_kinematics_block(results))
+    blocks += [_kinematics_block(results), _sizes_block(results)]
+    blocks += [b for b in (_predicted_block(results), _refine_block(results)) if b]
     return "\n\n".join("\n".join(b) for b in blocks) + "\n"
 
 

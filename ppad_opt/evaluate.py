@@ -38,10 +38,13 @@ from ppad_opt.kinematics import (
     KINEMATIC_QUANTITIES,
     KinematicReport,
     check_kinematics,
+    dense_from_states,
     densify,
 )
 from ppad_opt.metrics.aggregate import PlanningAccumulator, PlanningResult
 from ppad_opt.metrics.metrics_config import MetricsConfig
+from ppad_opt.metrics.predicted_collision import predicted_collisions
+from ppad_opt.metrics.refine_effect import predicted_summary, refine_summary
 from ppad_opt.metrics.sample_metrics import SampleMetrics, evaluate_sample, sample_row
 from ppad_opt.plans import PlanRecord, PlansError, PlansHeader, read_plans
 from ppad_opt.plans_validation import ValidationReport, validate_plans
@@ -73,7 +76,10 @@ class SampleEval:
     """Everything computed for one sample: metrics and kinematic report per plan kind.
 
     index: the cache sample index (the order of aggregation); metrics / kinematics: plan kind
-    ("raw", "refined") -> result; refine_status: the plans' refiner status, if any.
+    ("raw", "refined") -> result; refine_status: the plans' refiner status, if any;
+    refine_ms: the refiner's time [ms], if recorded; shift_m: mean |refined - raw| over the
+    steps [m] (0 without refinement); predicted: plan kind -> (T,) bool collisions with the
+    plans' forecasts (`predicted_collision`), None when the plans carry none.
     """
 
     index: int
@@ -82,6 +88,9 @@ class SampleEval:
     metrics: dict[str, SampleMetrics]
     kinematics: dict[str, KinematicReport]
     refine_status: str | None
+    refine_ms: float | None = None
+    shift_m: float = 0.0
+    predicted: dict[str, np.ndarray] | None = None
 
 
 @dataclass(frozen=True)
@@ -133,9 +142,26 @@ def evaluate_one(
     metrics, kin = {}, {}
     for kind, plan in kinds.items():
         metrics[kind] = evaluate_sample(record, plan, cfg)
-        dense = densify(np.asarray(plan)[: cfg.num_steps], v0, cfg.step_dt_s, cfg.knot_dt_s)
+        knots = plans.refined_knots if kind == "refined" else None
+        if knots is not None:  # the trajectory the refiner committed to, not a new spline
+            dense = dense_from_states(
+                knots.xy, knots.velocity_mps, knots.accel_mps2, knots.knot_dt_s
+            )
+        else:
+            dense = densify(np.asarray(plan)[: cfg.num_steps], v0, cfg.step_dt_s, cfg.knot_dt_s)
         kin[kind] = check_kinematics(dense, cfg.kinematics)
-    return SampleEval(index, scene, record.frame_index, metrics, kin, plans.refine_status)
+    shift = 0.0
+    if plans.ego_plan_refined is not None:
+        diff = np.asarray(plans.ego_plan_refined) - np.asarray(plans.ego_plan)
+        shift = float(np.linalg.norm(diff[: cfg.num_steps], axis=-1).mean())
+    predicted = None
+    if plans.agent_forecasts is not None:
+        predicted = {
+            k: predicted_collisions(np.asarray(p)[: cfg.num_steps], plans.agent_forecasts, cfg)
+            for k, p in kinds.items()
+        }
+    return SampleEval(index, scene, record.frame_index, metrics, kin, plans.refine_status,
+                      plans.refine_ms, shift, predicted)  # fmt: skip
 
 
 def _violations(reports: Sequence[KinematicReport]) -> dict[str, Any]:
@@ -254,6 +280,20 @@ def metrics_json(
         name: {c: {k: _block(planning[k].slices[name][c]) for k in kinds} for c in conventions}
         for name in planning["raw"].slices
     }
+    extra: dict[str, Any] = {}
+    if "refined" in kinds:
+        extra["refine"] = refine_summary(
+            [s.refine_status or "" for s in evals], [s.refine_ms for s in evals],
+            [s.shift_m for s in evals], [s.kinematics["refined"] for s in evals],
+        )  # fmt: skip
+    with_forecasts = [s.predicted for s in evals if s.predicted is not None]
+    if with_forecasts:
+        hits = {k: [p[k] for p in with_forecasts] for k in kinds}
+        extra["predicted_collision"] = {
+            "samples": len(with_forecasts),
+            "min_prob": cfg.predicted_min_prob,
+            **predicted_summary(hits, cfg.horizon_steps, cfg.horizons_s),
+        }
     return {
         "metric_version": METRIC_VERSION,
         "convention": {
@@ -275,6 +315,7 @@ def metrics_json(
         },
         "slices": slices,
         "kinematics": kinematics,
+        **extra,
         "plans": {
             "producer": header.to_dict()["producer"],
             "dataset": header.to_dict()["dataset"],

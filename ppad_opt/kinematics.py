@@ -34,6 +34,7 @@ __all__ = [
     "KinematicLimits",
     "KinematicReport",
     "check_kinematics",
+    "dense_from_states",
     "densify",
     "kinematic_values",
 ]
@@ -192,6 +193,40 @@ def densify(
         speed=speed,
         lon_accel=lon,
         lat_accel=lat,
+        curvature=curvature,
+        yaw_rate=curvature * speed,
+    )
+
+
+def dense_from_states(
+    xy: np.ndarray, velocity: np.ndarray, accel: np.ndarray, dt_s: float
+) -> DenseTrajectory:
+    """`DenseTrajectory` of piecewise-jerk states (K, 2) each (the QP's): jerk_k =
+    (a_{k+1} - a_k) / dt (the last knot repeats the last interval's), the other quantities
+    as `densify` defines them (the refiner's
+    trajectory: `refine.RefineResult` xy / velocity_mps / accel_mps2)."""
+    k = xy.shape[0]
+    jerk = np.zeros_like(accel)
+    if k > 1:
+        jerk[:-1] = np.diff(accel, axis=0) / dt_s
+        jerk[-1] = jerk[-2]
+    speed = np.hypot(velocity[:, 0], velocity[:, 1])
+    heading = _held_heading(velocity, speed)
+    t_hat = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
+    n_hat = np.stack([-t_hat[:, 1], t_hat[:, 0]], axis=-1)
+    moving = speed >= MIN_SPEED_FOR_HEADING_MPS
+    cross = velocity[:, 0] * accel[:, 1] - velocity[:, 1] * accel[:, 0]
+    curvature = np.where(moving, cross / np.maximum(speed, MIN_SPEED_FOR_HEADING_MPS) ** 3, 0.0)
+    return DenseTrajectory(
+        t=dt_s * np.arange(k),
+        xy=xy,
+        velocity=velocity,
+        accel=accel,
+        jerk=jerk,
+        heading=heading,
+        speed=speed,
+        lon_accel=(accel * t_hat).sum(-1),
+        lat_accel=(accel * n_hat).sum(-1),
         curvature=curvature,
         yaw_rate=curvature * speed,
     )

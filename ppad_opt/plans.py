@@ -12,9 +12,10 @@ x right, y forward) [m], T = 6 steps at 0.5 s. Commands are written by `Command`
 numbers are written as `null` (strict JSON) and read back as NaN, so validation can name them.
 
 Optional parts of a record (absent, not null, when a producer does not write them):
-`ego_plans_per_command`, `ego_plan_refined` + `refine_status`, `agent_forecasts` (boxes,
-forecast modes with their probabilities and, optionally, `velocity_mps` and `detection_score`)
-and `map_vectors` (the producer's map polylines with class and score). The last three were
+`ego_plans_per_command`, `ego_plan_refined` + `refine_status` + `refine_ms` (+ `refined_knots`,
+the accepted trajectory at the refiner's knots), `agent_forecasts` (boxes, forecast modes with
+their probabilities and, optionally, `velocity_mps` and `detection_score`) and `map_vectors`
+(the producer's map polylines with class and score). The last five were
 added to version 1 without a bump: they are optional and no existing field changed meaning, so
 files written before them read unchanged and readers that ignore them lose nothing. Bump
 `FORMAT_VERSION` only when a field changes meaning. Arrays with no rows (a sample without
@@ -30,7 +31,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -39,12 +40,23 @@ import numpy as np
 
 import ppad_opt
 from ppad_opt.atomic import atomic_write_text
+from ppad_opt.plan_parts import (
+    AgentForecasts,
+    MapVectors,
+    PlansError,
+    Problem,
+    RefinedKnots,
+    array_value,
+    jsonable,
+    parse_part,
+)
 from ppad_opt.types import Command
 
 __all__ = [
     "COMMAND_SOURCES",
     "FORMAT",
     "FORMAT_VERSION",
+    "PLAN_STEP_S",
     "AgentForecasts",
     "DatasetFingerprint",
     "MapVectors",
@@ -54,6 +66,7 @@ __all__ = [
     "PlansHeader",
     "Problem",
     "Producer",
+    "RefinedKnots",
     "dataset_fingerprint",
     "read_plans",
     "write_plans",
@@ -62,27 +75,7 @@ __all__ = [
 FORMAT = "ppad-plans"
 FORMAT_VERSION = 1  # bump when a field changes meaning
 COMMAND_SOURCES: tuple[str, ...] = ("gt", "predicted", "none")
-
-
-@dataclass(frozen=True)
-class Problem:
-    """One thing wrong with a plans file: which sample, which field, and what."""
-
-    sample_token: str
-    field: str
-    reason: str
-    kind: str  # short category for counting: missing | unknown | duplicate | shape | ...
-
-    def __str__(self) -> str:
-        return f"sample {self.sample_token!r}, field {self.field!r}: {self.reason}"
-
-
-class PlansError(ValueError):
-    """A plans file that cannot be read or does not match the cache; names sample and field."""
-
-    def __init__(self, message: str, problems: Sequence[Problem] = ()) -> None:
-        super().__init__(message)
-        self.problems: tuple[Problem, ...] = tuple(problems)
+PLAN_STEP_S = 0.5  # [s] the spacing of the plans' waypoints (nuScenes keyframes, 2 Hz)
 
 
 # ----------------------------------------------------------------------------- header
@@ -189,63 +182,15 @@ def dataset_fingerprint(manifest: dict[str, Any]) -> DatasetFingerprint:
 
 
 @dataclass(frozen=True)
-class AgentForecasts:
-    """Forecasts of A agents with M modes over T steps, planning frame.
-
-    center_m: (A, 3) [m]; size_wlh_m: (A, 3) width, length, height [m]; yaw_rad: (A,);
-    label: (A,) int `DetectionClass`; modes_xy: (A, M, T, 2) absolute positions [m];
-    scores: (A, M) mode probabilities (or logits, as the producer documents); optional:
-    velocity_mps (A, 2) [m/s] the current box velocity, detection_score (A,) the detection
-    confidence in [0, 1] (1 for ground-truth agents). None fields are not written.
-    """
-
-    center_m: np.ndarray
-    size_wlh_m: np.ndarray
-    yaw_rad: np.ndarray
-    label: np.ndarray
-    modes_xy: np.ndarray
-    scores: np.ndarray
-    velocity_mps: np.ndarray | None = None
-    detection_score: np.ndarray | None = None
-
-    def to_dict(self) -> dict[str, Any]:
-        return _fields_dict(self)
-
-
-@dataclass(frozen=True)
-class MapVectors:
-    """M map polylines of P points, planning frame (what the producer perceived).
-
-    points_m: (M, P, 2) [m] ordered along each element; label: (M,) int `MapClass`; score:
-    (M,) class confidence in [0, 1] (1 for ground-truth elements).
-    """
-
-    points_m: np.ndarray
-    label: np.ndarray
-    score: np.ndarray
-
-    def to_dict(self) -> dict[str, Any]:
-        return _fields_dict(self)
-
-
-def _fields_dict(obj: Any) -> dict[str, Any]:
-    """The dataclass `obj`'s array fields as JSON values, None fields left out."""
-    out: dict[str, Any] = {}
-    for f in dataclasses.fields(obj):
-        value = getattr(obj, f.name)
-        if value is not None:
-            out[f.name] = _jsonable(value)
-    return out
-
-
-@dataclass(frozen=True)
 class PlanRecord:
     """One sample's plans (shapes are checked by `validate_plans`, not on construction).
 
     ego_plan: (T, 2) [m] the plan for `command`; ego_plans_per_command: optional (3, T, 2),
     indexed by `Command`; ego_plan_refined: optional (T, 2) after refinement, with
-    refine_status (the refiner's status string); agent_forecasts, map_vectors: optional,
-    the producer's perception (`AgentForecasts`, `MapVectors`).
+    refine_status (the refiner's status string) and, for accepted solutions, refined_knots
+    (`RefinedKnots`, the trajectory the refiner checked); refine_ms: [ms] the refiner's time
+    for the sample (build, solve, checks; fallbacks included); agent_forecasts, map_vectors:
+    optional, the producer's perception (`AgentForecasts`, `MapVectors`).
     """
 
     sample_token: str
@@ -254,6 +199,8 @@ class PlanRecord:
     ego_plans_per_command: np.ndarray | None = None
     ego_plan_refined: np.ndarray | None = None
     refine_status: str | None = None
+    refined_knots: RefinedKnots | None = None
+    refine_ms: float | None = None
     agent_forecasts: AgentForecasts | None = None
     map_vectors: MapVectors | None = None
 
@@ -261,44 +208,27 @@ class PlanRecord:
         out: dict[str, Any] = {
             "sample_token": self.sample_token,
             "command": self.command.name,
-            "ego_plan": _jsonable(self.ego_plan),
+            "ego_plan": jsonable(self.ego_plan),
         }
         for name in ("ego_plans_per_command", "ego_plan_refined"):
             value = getattr(self, name)
             if value is not None:
-                out[name] = _jsonable(value)
+                out[name] = jsonable(value)
         if self.refine_status is not None:
             out["refine_status"] = self.refine_status
-        if self.agent_forecasts is not None:
-            out["agent_forecasts"] = self.agent_forecasts.to_dict()
-        if self.map_vectors is not None:
-            out["map_vectors"] = self.map_vectors.to_dict()
+        if self.refine_ms is not None:
+            out["refine_ms"] = jsonable(np.asarray(self.refine_ms, dtype=np.float64))
+        for part in ("refined_knots", "agent_forecasts", "map_vectors"):
+            value = getattr(self, part)
+            if value is not None:
+                out[part] = value.to_dict()
         return out
 
 
-def _jsonable(arr: np.ndarray) -> Any:
-    """Nested lists of a numeric array, non-finite values as None (strict JSON)."""
-    a = np.asarray(arr)
-    if a.dtype == object:
-        return a.tolist() if a.ndim else a.item()
-    if a.dtype.kind in "iub":
-        return a.tolist()
-    a = a.astype(np.float64)
-    if np.isfinite(a).all():
-        return a.tolist()
-    obj = a.astype(object)
-    obj[~np.isfinite(a)] = None
-    return obj.tolist()
-
-
-def _array(value: Any, dtype: type = np.float64) -> np.ndarray:
-    """`value` as a numeric array (None -> NaN); anything else as a 0-d object array."""
-    try:
-        return np.asarray(value, dtype=dtype)
-    except (ValueError, TypeError):
-        holder = np.empty((), dtype=object)
-        holder[()] = value
-        return holder
+def _number(value: Any) -> float:
+    """A JSON number as float; anything else as NaN (validation reports it)."""
+    ok = isinstance(value, int | float) and not isinstance(value, bool)
+    return float(value) if ok else float("nan")
 
 
 def _command(value: Any, token: str, source: str) -> Command:
@@ -314,48 +244,6 @@ def _command(value: Any, token: str, source: str) -> Command:
         f"{source}: sample {token!r}, field 'command': expected {names} or 0..2, got {value!r}",
         [Problem(token, "command", f"not a command: {value!r}", "command")],
     )
-
-
-# trailing shape of each array field when it has no rows ([] in JSON reads as shape (0,))
-_EMPTY_TAIL: dict[str, tuple[int, ...]] = {
-    "center_m": (3,), "size_wlh_m": (3,), "yaw_rad": (), "label": (), "modes_xy": (0, 0, 2),
-    "scores": (0,), "velocity_mps": (2,), "detection_score": (), "points_m": (0, 2),
-    "score": (),
-}  # fmt: skip
-
-
-def _parse_fields(cls: type, field: str, data: Any, token: str, source: str) -> dict[str, Any]:
-    """The arrays of the dataclass `cls` (`AgentForecasts`, `MapVectors`) stored under record
-    field `field`: every required key, any optional one (missing or null -> None), no other;
-    `label` as int64, the rest float64 (a null required value as NaN, for validation to
-    report), a field without rows as a (0, ...) array."""
-    fields = dataclasses.fields(cls)
-    required = {f.name for f in fields if f.default is dataclasses.MISSING}
-    names = [f.name for f in fields]
-    if not isinstance(data, dict) or not required <= set(data) or not set(data) <= set(names):
-        got = sorted(data) if isinstance(data, dict) else type(data).__name__
-        raise PlansError(
-            f"{source}: sample {token!r}, field {field!r}: expected keys {sorted(required)} "
-            f"(optional {sorted(set(names) - required)}), got {got}",
-            [Problem(token, field, "bad keys", "shape")],
-        )
-    out: dict[str, Any] = {}
-    for name in names:
-        if name not in required and data.get(name) is None:
-            continue
-        arr = _array(data[name], np.int64 if name == "label" else np.float64)
-        if arr.dtype != object and arr.shape == (0,):
-            arr = arr.reshape((0, *_EMPTY_TAIL[name]))
-        out[name] = arr
-    return out
-
-
-def _forecasts(data: Any, token: str, source: str) -> AgentForecasts:
-    return AgentForecasts(**_parse_fields(AgentForecasts, "agent_forecasts", data, token, source))
-
-
-def _map_vectors(data: Any, token: str, source: str) -> MapVectors:
-    return MapVectors(**_parse_fields(MapVectors, "map_vectors", data, token, source))
 
 
 _RECORD_KEYS = {f.name for f in dataclasses.fields(PlanRecord)}
@@ -375,22 +263,25 @@ def record_from_dict(data: Any, source: str) -> PlanRecord:
             [Problem(token, field, what, "shape")],
         )
     status = data.get("refine_status")
-    forecasts = data.get("agent_forecasts")
-    vectors = data.get("map_vectors")
+    parts = {
+        name: None if data.get(name) is None else parse_part(cls, name, data[name], token, source)
+        for name, cls in (("refined_knots", RefinedKnots), ("agent_forecasts", AgentForecasts),
+                          ("map_vectors", MapVectors))
+    }  # fmt: skip
     return PlanRecord(
         sample_token=token,
         command=_command(data["command"], token, source),
-        ego_plan=_array(data["ego_plan"]),
+        ego_plan=array_value(data["ego_plan"]),
         ego_plans_per_command=(
             None if data.get("ego_plans_per_command") is None
-            else _array(data["ego_plans_per_command"])
+            else array_value(data["ego_plans_per_command"])
         ),
         ego_plan_refined=(
-            None if data.get("ego_plan_refined") is None else _array(data["ego_plan_refined"])
+            None if data.get("ego_plan_refined") is None else array_value(data["ego_plan_refined"])
         ),
         refine_status=None if status is None else str(status),
-        agent_forecasts=None if forecasts is None else _forecasts(forecasts, token, source),
-        map_vectors=None if vectors is None else _map_vectors(vectors, token, source),
+        refine_ms=None if data.get("refine_ms") is None else _number(data["refine_ms"]),
+        **parts,
     )  # fmt: skip
 
 

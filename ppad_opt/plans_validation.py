@@ -19,12 +19,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ppad_opt.plans import (
+    PLAN_STEP_S,
     AgentForecasts,
     MapVectors,
     PlanRecord,
     PlansError,
     PlansHeader,
     Problem,
+    RefinedKnots,
     dataset_fingerprint,
 )
 from ppad_opt.types import Command, DetectionClass, MapClass
@@ -140,6 +142,19 @@ def _map_problems(token: str, v: MapVectors) -> list[Problem]:
     return out
 
 
+def _knot_problems(token: str, k: RefinedKnots, steps: int) -> list[Problem]:
+    """Knots covering the T steps of 0.5 s from t = 0 (K = T * 0.5 / knot_dt_s + 1), finite."""
+    dt = k.knot_dt_s
+    if not (np.isfinite(dt) and dt > 0):
+        return [Problem(token, "refined_knots.knot_dt_s", f"expected > 0, got {dt!r}", "range")]
+    n = round(steps * PLAN_STEP_S / dt) + 1
+    out = _group_problems(
+        token, "refined_knots", k,
+        {"xy": (n, 2), "velocity_mps": (n, 2), "accel_mps2": (n, 2)}, MapClass, (),
+    )  # fmt: skip
+    return out
+
+
 def record_problems(
     record: PlanRecord, steps: int, cache_command: Command | None, refined_expected: bool
 ) -> list[Problem]:
@@ -156,6 +171,16 @@ def record_problems(
         out += _array_problems(t, "ego_plan_refined", record.ego_plan_refined, (steps, 2))
     elif refined_expected:
         out.append(Problem(t, "ego_plan_refined", "missing (other records have one)", "missing"))
+    if record.refined_knots is not None:
+        if record.ego_plan_refined is None:
+            out.append(Problem(t, "refined_knots", "without ego_plan_refined", "missing"))
+        out += _knot_problems(t, record.refined_knots, steps)
+    if record.refine_ms is not None and not (
+        np.isfinite(record.refine_ms) and record.refine_ms >= 0
+    ):
+        out.append(
+            Problem(t, "refine_ms", f"expected a time >= 0, got {record.refine_ms!r}", "range")
+        )
     if record.agent_forecasts is not None:
         out += _forecast_problems(t, record.agent_forecasts, steps)
     if record.map_vectors is not None:

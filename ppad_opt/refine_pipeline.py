@@ -2,7 +2,8 @@
 
 This is where the core composes the two engines' worlds: a `PlanRecord` (from any planner)
 plus its cache `SampleRecord` become a `refine.RefineInput`; the `RefineResult` goes back
-into the plans file as `ego_plan_refined` + `refine_status`, and every number of the solve
+into the plans file as `ego_plan_refined` + `refine_status` (+ `refined_knots`, the accepted
+trajectory at the knots with its states) + `refine_ms`, and every number of the solve
 into a per-sample CSV next to it. Obstacles are the plans file's own agent forecasts
 (`predicted`, what a planner would see) or the ground-truth agent futures (`gt`, for
 testing); road boundaries come from the cache's map vectors.
@@ -23,7 +24,7 @@ from tqdm import tqdm
 
 from ppad_opt.atomic import atomic_write_text
 from ppad_opt.data.cache import Cache
-from ppad_opt.plans import PlanRecord, read_plans, write_plans
+from ppad_opt.plans import PlanRecord, RefinedKnots, read_plans, write_plans
 from ppad_opt.plans_validation import validate_plans
 from ppad_opt.types import MapClass, SampleRecord
 from refine.config import RefineConfig
@@ -166,6 +167,14 @@ def _status(r: RefineResult) -> str:
     return r.status if r.found else f"fallback: {r.fallback_reason}"
 
 
+def _knots(r: RefineResult) -> RefinedKnots | None:
+    """The accepted trajectory at the refiner's knots (None on fallback: the raw plan)."""
+    if not r.found:
+        return None
+    dt = float(r.t_s[1] - r.t_s[0])
+    return RefinedKnots(dt, r.xy, r.velocity_mps, r.accel_mps2)
+
+
 def _refine_chunk(args: tuple[list[RefineInput], RefineConfig]) -> list[RefineResult]:
     """One worker's share, with its own persistent solver."""
     inputs, cfg = args
@@ -211,9 +220,10 @@ def refine_plans(
     results = refine_all(inputs, replace(cfg, fcl_report=True), workers, progress)
     wall = time.perf_counter() - t0
     refined = [
-        replace(by_token[t], ego_plan_refined=r.plan_xy, refine_status=_status(r))
+        replace(by_token[t], ego_plan_refined=r.plan_xy, refine_status=_status(r),
+                refined_knots=_knots(r), refine_ms=1e3 * r.total_time_s)
         for t, r in zip(tokens, results, strict=True)
-    ]
+    ]  # fmt: skip
     out = Path(out)
     write_plans(out, header, refined)
     buf = io.StringIO()

@@ -11,54 +11,19 @@ from __future__ import annotations
 
 import numpy as np
 
-from ppad_opt.kinematics import MIN_SPEED_FOR_HEADING_MPS, DenseTrajectory, check_kinematics
+from ppad_opt.kinematics import DenseTrajectory, check_kinematics
 from ppad_opt.metrics.collision import rect_corners, sat_overlap
 from refine.agents import AgentKnots
 from refine.boundary_rows import Segments, near_segments
 from refine.config import RefineConfig
-from refine.reference import held_heading
 from refine.result import ViolationReport
 
 __all__ = [
     "agent_overlap",
     "boundary_crossing_knots",
-    "dense_from_states",
     "ego_footprints",
     "violation_report",
 ]
-
-
-def dense_from_states(
-    xy: np.ndarray, velocity: np.ndarray, accel: np.ndarray, dt_s: float
-) -> DenseTrajectory:
-    """`DenseTrajectory` of piecewise-jerk states (K, 2) each (the QP's): jerk_k =
-    (a_{k+1} - a_k) / dt (the last knot repeats the last interval's), the other quantities
-    as `ppad_opt.kinematics.densify` defines them."""
-    k = xy.shape[0]
-    jerk = np.zeros_like(accel)
-    if k > 1:
-        jerk[:-1] = np.diff(accel, axis=0) / dt_s
-        jerk[-1] = jerk[-2]
-    speed = np.hypot(velocity[:, 0], velocity[:, 1])
-    heading = held_heading(velocity, np.full(k, np.pi / 2))
-    t_hat = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
-    n_hat = np.stack([-t_hat[:, 1], t_hat[:, 0]], axis=-1)
-    moving = speed >= MIN_SPEED_FOR_HEADING_MPS
-    cross = velocity[:, 0] * accel[:, 1] - velocity[:, 1] * accel[:, 0]
-    curvature = np.where(moving, cross / np.maximum(speed, MIN_SPEED_FOR_HEADING_MPS) ** 3, 0.0)
-    return DenseTrajectory(
-        t=dt_s * np.arange(k),
-        xy=xy,
-        velocity=velocity,
-        accel=accel,
-        jerk=jerk,
-        heading=heading,
-        speed=speed,
-        lon_accel=(accel * t_hat).sum(-1),
-        lat_accel=(accel * n_hat).sum(-1),
-        curvature=curvature,
-        yaw_rate=curvature * speed,
-    )
 
 
 def ego_footprints(xy: np.ndarray, heading: np.ndarray, cfg: RefineConfig) -> np.ndarray:

@@ -74,8 +74,9 @@ class RefineConfig:
     boundary_activation_m: float = 3.0  # [m] a boundary row is active this close (ours)
 
     # --- sequential convex programming
-    scp_passes: int = 3  # [-] 1..3 QP solves, re-linearised around the last solution; stops
-    # at the first answer that passes the checks (most samples need one)
+    scp_passes: int = 8  # [-] 1..8 QP solves, re-linearised around the last solution (the
+    # acceleration bounds tightened where the re-check failed); stops at the first answer that
+    # passes the checks (most samples need one)
     stop_freeze_speed_mps: float = 1.5  # [m/s] passes >= 2: the final knots slower than this
     # keep one heading (a stopping car moves straight; at low speed kappa = a_lat / v^2)
     scp_speed_factor: float = 0.7  # [-] passes >= 2 bound lateral rows at this fraction of
@@ -90,7 +91,7 @@ class RefineConfig:
 
     # --- OSQP (research §3; tolerances are in unscaled row units, research §5)
     eps_abs: float = 1e-3  # [-] OSQP absolute tolerance (a solve that meets it but misses a
-    # hard row by > accept_tolerance continues once with eps / 10)
+    # hard row by > accept_tolerance continues with eps / 10, then eps / 100)
     eps_rel: float = 1e-3  # [-] OSQP relative tolerance
     polishing: bool = True  # OSQP solution polishing
     osqp_alpha: float = 1.6  # [-] OSQP over-relaxation (its default; 1.8 saves ~15% iterations
@@ -101,6 +102,9 @@ class RefineConfig:
     time_limit_s: float = 0.0  # [s] OSQP wall-clock limit per pass, 0 = none: a wall-clock
     # limit makes answers depend on the machine's load; set it for real-time use
     accept_tolerance: float = 1e-3  # [row units] hard-row violation allowed on accepted results
+    kinematic_fallback: bool = True  # an answer still failing the kinematic re-check after the
+    # last pass falls back to the learned plan (the contract: accepted = feasible); false
+    # returns it, its violations in `violations_after` (QP studies, tests)
 
     def __post_init__(self) -> None:
         positive = (
@@ -175,9 +179,9 @@ class RefineConfig:
             raise RefineConfigError(
                 f"RefineConfig.osqp_alpha: expected in (0, 2), got {self.osqp_alpha}"
             )
-        if not 1 <= self.scp_passes <= 3:
+        if not 1 <= self.scp_passes <= 8:
             raise RefineConfigError(
-                f"RefineConfig.scp_passes: expected 1..3, got {self.scp_passes}"
+                f"RefineConfig.scp_passes: expected 1..8, got {self.scp_passes}"
             )
         for name, step in (("horizon_s", self.knot_dt_s), ("plan_dt_s", self.knot_dt_s)):
             ratio = getattr(self, name) / step

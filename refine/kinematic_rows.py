@@ -28,10 +28,16 @@ import math
 
 import numpy as np
 
+from ppad_opt.kinematics import DenseTrajectory
 from refine.config import RefineConfig
 from refine.layout import JERK_DIRECTIONS, ProblemLayout
 
-__all__ = ["constant_kinematic_entries", "fill_kinematic_rows", "lateral_accel_bound"]
+__all__ = [
+    "constant_kinematic_entries",
+    "fill_kinematic_rows",
+    "lateral_accel_bound",
+    "tightened_scales",
+]
 
 
 def lateral_accel_bound(speed_lin: np.ndarray, cfg: RefineConfig) -> np.ndarray:
@@ -43,6 +49,39 @@ def lateral_accel_bound(speed_lin: np.ndarray, cfg: RefineConfig) -> np.ndarray:
         lim.max_yaw_rate_rps * speed_lin,
     )
     return np.maximum(b, cfg.lat_accel_floor_mps2)
+
+
+def tightened_scales(
+    dense: DenseTrajectory,
+    lat_scale: np.ndarray | None,
+    lon_scale: np.ndarray | None,
+    cfg: RefineConfig,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The (K,) lateral / longitudinal bound factors for the next pass after an answer
+    `dense` that failed the re-check: where a knot's curvature, yaw rate or lateral
+    acceleration is r > 1 times its limit, the lateral factor is divided by r and tightened by
+    cfg.row_margin (likewise for the longitudinal acceleration against max_accel /
+    max_decel); elsewhere the factors stay. The linearised rows bound a_lat at the
+    linearisation speed, so an answer that brakes harder than its linearisation can turn too
+    tightly at the lower speed it reaches: this shrinks the bound where it did."""
+    lim = cfg.limits
+    k = dense.xy.shape[0]
+    lat = np.ones(k) if lat_scale is None else lat_scale.copy()
+    lon = np.ones(k) if lon_scale is None else lon_scale.copy()
+    r_lat = np.maximum.reduce([
+        np.abs(dense.curvature) / lim.max_curvature_per_m,
+        np.abs(dense.yaw_rate) / lim.max_yaw_rate_rps,
+        np.abs(dense.lat_accel) / lim.max_lat_accel_mps2,
+    ])  # fmt: skip
+    r_lon = np.where(
+        dense.lon_accel > 0,
+        dense.lon_accel / lim.max_accel_mps2,
+        -dense.lon_accel / lim.max_decel_mps2,
+    )
+    keep = 1.0 - cfg.row_margin
+    lat = np.where(r_lat > 1.0, lat * keep / np.maximum(r_lat, 1.0), lat)
+    lon = np.where(r_lon > 1.0, lon * keep / np.maximum(r_lon, 1.0), lon)
+    return lat, lon
 
 
 def constant_kinematic_entries(coo: np.ndarray, layout: ProblemLayout, dt: float) -> None:
@@ -64,13 +103,16 @@ def fill_kinematic_rows(
     speed_lin: np.ndarray,
     cfg: RefineConfig,
     cone: np.ndarray | None = None,
+    lat_scale: np.ndarray | None = None,
+    lon_scale: np.ndarray | None = None,
 ) -> None:
     """Fill the speed / accel / jerk rows' coefficients (A data `coo`) and bounds (l, u).
 
     heading: (K,) [rad] linearisation heading; speed_lin: (K,) [m/s] linearisation speed;
     cone: (K,) [rad] the heading-cone half angle per knot (0: the velocity keeps the
     linearisation heading exactly), or None: no cone rows (the first pass: the learned plan's
-    own heading may be impossible to follow, e.g. a sideways jump).
+    own heading may be impossible to follow, e.g. a sideways jump); lat_scale / lon_scale:
+    optional (K,) factors on the lateral / longitudinal acceleration bounds.
     """
     lim = cfg.limits
     t = np.stack([np.cos(heading[1:]), np.sin(heading[1:])], axis=1)  # (K-1, 2)
@@ -83,9 +125,12 @@ def fill_kinematic_rows(
     rows = layout.rows
     scale = 1.0 - cfg.row_margin
     l[rows["speed"]], u[rows["speed"]] = 0.0, scale * lim.max_speed_mps
-    l[rows["lon_accel"]] = -scale * lim.max_decel_mps2
-    u[rows["lon_accel"]] = scale * lim.max_accel_mps2
+    lon = 1.0 if lon_scale is None else lon_scale[1:]
+    l[rows["lon_accel"]] = -scale * lim.max_decel_mps2 * lon
+    u[rows["lon_accel"]] = scale * lim.max_accel_mps2 * lon
     b = lateral_accel_bound(speed_lin[1:], cfg)
+    if lat_scale is not None:
+        b = b * lat_scale[1:]
     l[rows["lat_accel"]], u[rows["lat_accel"]] = -b, b
     l[rows["heading"]], u[rows["heading"]] = -np.inf, np.inf if cone is None else 0.0
     j = scale * lim.max_jerk_mps3 * math.cos(math.pi / 8)

@@ -45,12 +45,19 @@ class Linearisation:
     """Where the rows are linearised (planning frame).
 
     xy: (K, 2) [m] positions; velocity: (K, 2) [m/s]; trust_region: whether the trust-region
-    rows |p_k - xy_k| <= cfg.trust_region_m are active (passes after the first).
+    rows |p_k - xy_k| <= cfg.trust_region_m are active (passes after the first); lat_scale /
+    lon_scale: optional (K,) factors in (0, 1] on the lateral / longitudinal acceleration
+    bounds per knot, tightened where an earlier answer failed the re-check
+    (`kinematic_rows.tightened_scales`); heading_cone: the heading-cone rows on passes after
+    the first (off for a retry of a pass the cone made infeasible).
     """
 
     xy: np.ndarray
     velocity: np.ndarray
     trust_region: bool = False
+    lat_scale: np.ndarray | None = None
+    lon_scale: np.ndarray | None = None
+    heading_cone: bool = True
 
 
 @dataclass(frozen=True)
@@ -205,12 +212,15 @@ def relinearise(prep: PreparedSample, linearisation: Linearisation | None = None
         speed_lin = np.hypot(linearisation.velocity[:, 0], linearisation.velocity[:, 1])
         speed = cfg.scp_speed_factor * np.minimum(speed_lin, ref.speed)
         heading, cone = stopping_tail(heading, speed_lin, cfg)
+        if not linearisation.heading_cone:
+            cone = None
     coo0, l0, u0 = _constant_rows(layout, cfg.knot_dt_s)
     coo, l, u = coo0.copy(), l0.copy(), u0.copy()  # noqa: E741
     a0 = initial_accel(inp, cfg)
     init = np.array([0.0, 0.0, inp.ego_velocity_mps[0], inp.ego_velocity_mps[1], a0[0], a0[1]])
     l[layout.rows["initial"]] = u[layout.rows["initial"]] = init[[0, 2, 4, 1, 3, 5]]
-    fill_kinematic_rows(coo, l, u, layout, heading, speed, cfg, cone=cone)
+    scales = {"lat_scale": linearisation.lat_scale, "lon_scale": linearisation.lon_scale}
+    fill_kinematic_rows(coo, l, u, layout, heading, speed, cfg, cone=cone, **scales)
     if linearisation.trust_region:
         tr = layout.rows["trust"]
         centre = np.concatenate([linearisation.xy[1:, 0], linearisation.xy[1:, 1]])

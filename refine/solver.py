@@ -9,14 +9,21 @@ Per sample (REFINE.md, research §2.6):
    warm-started. The loop stops early once a solution passes the independent checks
    (`refine/checks.py`: no kinematic excess, no predicted-agent overlap, no boundary crossing);
 3. OSQP's tolerances are relative; when a "solved" answer was not polished, or still
-   violates a hard row by more than cfg.accept_tolerance, the solve continues once with
-   eps / 10 from where it stopped (`solve_to_rows`);
+   violates a hard row by more than cfg.accept_tolerance, the solve continues with eps / 10,
+   then eps / 100, from where it stopped (`solve_to_rows`);
 4. a pass is accepted when OSQP says "solved" or "solved inaccurate", its solution is finite
    and violates no hard row by more than cfg.accept_tolerance (recomputed from the matrices),
    and, for "solved inaccurate" only, it overlaps predicted agents at no more knots than the
    learned plan does;
-5. the last accepted pass is returned; when pass 1 is not accepted the learned plan comes back
-   unchanged (`found=False`) with OSQP's status and the reason.
+5. after an answer that fails the kinematic re-check, the next pass also tightens the
+   acceleration bounds at the knots where it failed (`kinematic_rows.tightened_scales`: the
+   linearised rows bound a_lat at the linearisation speed, loose for an answer that brakes
+   harder than that);
+6. the last accepted pass is returned if it meets every kinematic limit of the re-check (the
+   layer's contract: an accepted plan is kinematically feasible; `kinematic_fallback` false
+   returns it anyway, flagged in `violations_after`); otherwise, or when pass 1 is
+   not accepted, the learned plan comes back unchanged (`found=False`) with OSQP's status and
+   the reason.
 
 One `osqp.OSQP` is set up per sparsity pattern (which depends on the config only) and then
 only updated (q, l, u, Px, Ax): no new workspace per sample. SCP passes warm-start from the
@@ -35,11 +42,12 @@ from typing import Any
 import numpy as np
 import osqp
 
-from ppad_opt.kinematics import DenseTrajectory
+from ppad_opt.kinematics import DenseTrajectory, dense_from_states
 from refine.agents import AgentKnots, agent_knots
-from refine.checks import dense_from_states, violation_report
+from refine.checks import violation_report
 from refine.config import RefineConfig
 from refine.inputs import RefineInput
+from refine.kinematic_rows import tightened_scales
 from refine.problem import Linearisation, RefineProblem, prepare_sample, relinearise
 from refine.reference import check_plan_length, held_heading, tracking_reference
 from refine.result import (
@@ -72,20 +80,23 @@ def osqp_settings(cfg: RefineConfig) -> dict[str, object]:
 
 
 def solve_to_rows(solver: osqp.OSQP, prob: RefineProblem, cfg: RefineConfig) -> tuple[Any, int]:
-    """`solver.solve()`, continued once with eps / 10 from where it stopped when OSQP's
-    (relative) tolerances are met but polishing failed (the answer is only as good as eps) or
-    a hard row is still violated by more than cfg.accept_tolerance. Returns (OSQP's result,
-    iterations of both solves)."""
+    """`solver.solve()`, continued from where it stopped with eps / 10 (then, if still
+    needed, eps / 100) when OSQP's (relative) tolerances are met but polishing failed (the
+    answer is only as good as eps) or a hard row is still violated by more than
+    cfg.accept_tolerance. Returns (OSQP's result, iterations of all solves)."""
     res = solver.solve(raise_error=False)
     iters = int(res.info.iter)
-    x = np.asarray(res.x, dtype=np.float64)
-    if res.info.status_val in (1, 2) and np.isfinite(x).all():
+    for factor in (0.1, 0.01):
+        x = np.asarray(res.x, dtype=np.float64)
+        if res.info.status_val not in (1, 2) or not np.isfinite(x).all():
+            break
         unpolished = cfg.polishing and res.info.status_polish != 1
-        if unpolished or prob.max_hard_row_violation(x) > cfg.accept_tolerance:
-            solver.update_settings(eps_abs=0.1 * cfg.eps_abs, eps_rel=0.1 * cfg.eps_rel)
-            res = solver.solve(raise_error=False)
-            solver.update_settings(eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel)
-            iters += int(res.info.iter)
+        if not unpolished and prob.max_hard_row_violation(x) <= cfg.accept_tolerance:
+            break
+        solver.update_settings(eps_abs=factor * cfg.eps_abs, eps_rel=factor * cfg.eps_rel)
+        res = solver.solve(raise_error=False)
+        iters += int(res.info.iter)
+    solver.update_settings(eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel)
     return res, iters
 
 
@@ -242,6 +253,8 @@ class Refiner:
         build_s, solve_s = time.perf_counter() - t0, 0.0
         lin: Linearisation | None = None
         accepted: _Pass | None = None
+        lat: np.ndarray | None = None
+        lon: np.ndarray | None = None
         statuses: list[str] = []
         iterations, reason, last_prob = 0, None, None
         for _ in range(cfg.scp_passes):
@@ -261,13 +274,27 @@ class Refiner:
             step, why = self._check_pass(prob, z, status, status_val, before, prep.agents, inp)
             build_s += time.perf_counter() - tc
             if step is None:
-                reason = reason or why
                 self._cold = True
+                if accepted is not None and lin is not None and lin.heading_cone:
+                    # a tightened pass may contradict the heading cone (it keeps the previous
+                    # answer's turns while the bounds forbid them): once more without it
+                    lin = replace(lin, heading_cone=False)
+                    continue
+                reason = reason or why
                 break
             accepted, self._cold = step, False
             if not step.report.any_violation:
                 break
-            lin = Linearisation(step.dense.xy, step.dense.velocity, trust_region=True)
+            if step.report.kinematics is not None and step.report.kinematics.any_violation:
+                lat, lon = tightened_scales(step.dense, lat, lon, cfg)
+            lin = Linearisation(step.dense.xy, step.dense.velocity, True, lat, lon)
+        if cfg.kinematic_fallback and accepted is not None and accepted.report.kinematics:
+            kin = accepted.report.kinematics
+            if kin.any_violation:  # the contract: an accepted plan meets every kinematic limit
+                over = ", ".join(f"{q} {kin.max_value[q]:.3g} > {kin.limit[q]:.3g}"
+                                 for q in kin.excess if kin.violating_knots[q])  # fmt: skip
+                reason = f"kinematic re-check failed after {len(statuses)} passes: {over}"
+                accepted = None
         if accepted is None:
             return self._fallback(
                 inp,

@@ -54,6 +54,8 @@ class MetricsConfig:
     # --- exact box detector (box) and curb
     box_category_prefixes: tuple[str, ...] = ("vehicle.", "human.")  # as grid (ours)
     heading_min_step_m: float = 1.0  # [m] BEV-Planner: segment heading held below this step
+    # --- collisions with the plans' own forecasts (predicted_collision.py)
+    predicted_min_prob: float = 0.1  # [-] P(det) x P(mode) to count (refine agent_score_threshold)
     # --- slices
     speed_bucket_edges_mps: tuple[float, ...] = (5.0, 10.0)  # [m/s] -> 0-5, 5-10, 10+ (ours)
     # --- kinematics of the densified plan (kinematics.py)
@@ -66,6 +68,10 @@ class MetricsConfig:
         for name in ("step_dt_s", "ego_length_m", "ego_width_m", "grid_range_m", "grid_cell_m"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: expected > 0, got {getattr(self, name)}")
+        if not 0.0 <= self.predicted_min_prob <= 1.0:
+            raise ValueError(
+                f"predicted_min_prob: expected in [0, 1], got {self.predicted_min_prob}"
+            )
         steps = [h / self.step_dt_s for h in self.horizons_s]
         if any(abs(s - round(s)) > 1e-9 for s in steps):
             raise ValueError(f"horizons_s {self.horizons_s} are not multiples of step_dt_s")

@@ -14,8 +14,9 @@ import time
 
 import numpy as np
 
+from ppad_opt.kinematics import dense_from_states
 from refine.backends.casadi_nlp import NlpSolver
-from refine.checks import dense_from_states, violation_report
+from refine.checks import violation_report
 from refine.config import RefineConfig
 from refine.inputs import RefineInput
 from refine.problem import prepare_sample, relinearise

@@ -34,7 +34,8 @@ from tests.refine import scenes
 
 # one SCP pass: the Refiner then solves exactly build_problem(inp, CFG); no OSQP time limit,
 # so a loaded test machine cannot turn a solve into a fallback
-CFG = replace(RefineConfig(), scp_passes=1, time_limit_s=0.0)
+# one QP, returned whatever the re-check says: the backends are compared on the same problem
+CFG = replace(RefineConfig(), scp_passes=1, time_limit_s=0.0, kinematic_fallback=False)
 NAMED = (
     "straight_5mps_no_agents",
     "stopped_car_20m_plan_8mps",

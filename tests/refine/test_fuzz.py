@@ -3,7 +3,8 @@
 Random plans (speed, turn, noise, jumps), 0..8 agents x 1..6 modes with random scores and
 sizes and NaN forecast steps, 0..4 boundary polylines with NaN points. The contract checked on
 every result: no exception, a status string, the documented shapes, found iff no fallback
-reason, and for found results the QP's hard rows within 1e-3 and knot 0 at the ego state.
+reason, and for found results the QP's hard rows within 1e-3, knot 0 at the ego state and every
+kinematic limit met (re-checked here from the returned states).
 Structure comes from hypothesis, values from a numpy generator seeded by it (fast examples).
 """
 
@@ -16,7 +17,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from ppad_opt.kinematics import KinematicLimits
+from ppad_opt.kinematics import KinematicLimits, check_kinematics, dense_from_states
 from refine import RefineConfig, RefineInput, RefineInputError, Refiner, RefineResult
 from tests.refine import scenes
 
@@ -48,6 +49,10 @@ def check_contract(inp: RefineInput, result: RefineResult, cfg: RefineConfig = C
     np.testing.assert_array_equal(result.plan_xy, result.xy[5::5])
     assert scenes.hard_row_violation(result) <= 1e-3
     assert scenes.start_error(inp, result, cfg) <= 1e-6
+    if cfg.kinematic_fallback:  # accepted = kinematically feasible, re-checked from the states
+        dense = dense_from_states(result.xy, result.velocity_mps, result.accel_mps2, cfg.knot_dt_s)
+        report = check_kinematics(dense, cfg.limits)
+        assert not report.any_violation, {q: v for q, v in report.excess.items() if v > 0}
 
 
 # --- random inputs

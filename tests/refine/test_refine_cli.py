@@ -118,7 +118,7 @@ def test_config_file_mirrors_the_defaults(tmp_path):
     with pytest.raises(ConfigError, match="max_speeed_mps"):
         load_config(bad, RefineConfig)
     with pytest.raises(RefineConfigError, match="scp_passes"):
-        RefineConfig(scp_passes=4)
+        RefineConfig(scp_passes=9)
 
 
 def test_make_refiner_picks_the_backend():
@@ -202,3 +202,39 @@ def test_predicted_obstacles_weigh_modes_by_the_detection_score(cv_plans):
     )
     np.testing.assert_allclose(inp.agent_scores, [[0.5, 0.5], [0.045, 0.005]])
     assert (inp.agent_scores >= RefineConfig().agent_score_threshold).sum() == 2
+
+
+def test_eval_of_refined_plans_reports_what_refinement_changed(cv_plans, tmp_path):
+    """Accepted plans carry the refiner's knots; `ppad eval` re-checks them there and finds no
+    kinematic violation; statuses, fallbacks, times and L2 shifts add up per sample."""
+    from ppad_opt.eval_report import format_tables
+    from ppad_opt.evaluate import evaluate
+    from ppad_opt.metrics.metrics_config import MetricsConfig
+
+    cache, plans = cv_plans
+    out = tmp_path / "refined.jsonl"
+    assert main(["refine", "--plans", str(plans), "--data", str(cache), "--out", str(out),
+                 "--obstacles", "gt"]) == 0  # fmt: skip
+    _, records = read_plans(out)
+    for rec in records:
+        assert rec.refine_ms is not None and rec.refine_ms > 0
+        fallback = rec.refine_status.startswith("fallback: ")
+        assert (rec.refined_knots is None) == fallback
+        if not fallback:  # the 0.5 s plan is the knots' resampling
+            np.testing.assert_allclose(rec.refined_knots.xy[5::5], rec.ego_plan_refined)
+    res = evaluate(cache, out, tmp_path / "eval", MetricsConfig(), progress=False)
+    r = res.metrics["refine"]
+    assert r["samples"] == len(records) == sum(r["status_counts"].values())
+    assert r["accepted"] == sum(k is not None for k in (x.refined_knots for x in records))
+    assert r["fallback_rate"] == pytest.approx(r["fallbacks"] / r["samples"])
+    assert r["kinematics_accepted"]["samples"] == r["accepted"]
+    assert r["kinematics_accepted"]["violating"] == 0
+    assert r["refine_ms"]["samples"] == len(records) and r["refine_ms"]["median"] > 0
+    shifts = [float(np.linalg.norm(x.ego_plan_refined - x.ego_plan, axis=-1).mean())
+              for x in records]  # fmt: skip
+    assert r["l2_shift_m"]["all"]["mean"] == pytest.approx(float(np.mean(shifts)))
+    assert r["l2_shift_m"]["all"]["max"] == pytest.approx(max(shifts))
+    assert "predicted_collision" not in res.metrics  # constant-velocity makes no forecasts
+    table = format_tables(res)
+    assert "refinement of constant-velocity" in table and "L2 shift" in table
+    assert max(len(line) for line in table.splitlines()) <= 100
