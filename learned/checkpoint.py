@@ -17,6 +17,9 @@ A checkpoint is one `torch.save` file (written to a temporary sibling and rename
                                "model": model.normalisation() or {}}
     metrics                   last logged train values and validation means
     versions                  torch and ppad-opt versions
+    provenance                {"argv": the command line of the process that wrote it} (and,
+                              in an exported file, "command": how it was trained; optional:
+                              files written before it read unchanged)
 
 A run directory holds `checkpoints/step_XXXXXXXX.pt` and `checkpoints/latest` (the newest
 file's name, replaced after the file is complete).
@@ -26,8 +29,9 @@ from __future__ import annotations
 
 import io
 import logging
+import sys
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -82,6 +86,7 @@ class Checkpoint:
     nonfinite_steps: int
     normalisation: Mapping[str, Any]
     metrics: Mapping[str, Any]
+    provenance: Mapping[str, Any] = field(default_factory=dict)
 
 
 def checkpoint_path(output_dir: Path, step: int) -> Path:
@@ -130,6 +135,7 @@ def save_checkpoint(
         },
         "metrics": dict(metrics),
         "versions": {"torch": str(torch.__version__), "ppad_opt": str(ppad_opt.__version__)},
+        "provenance": {"argv": list(sys.argv)},
     }
     buf = io.BytesIO()
     torch.save(payload, buf)
@@ -201,6 +207,7 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
         nonfinite_steps=int(payload["nonfinite_steps"]),
         normalisation=payload["normalisation"],
         metrics=payload.get("metrics", {}),
+        provenance=payload.get("provenance", {}),
     )
 
 

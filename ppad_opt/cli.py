@@ -151,6 +151,27 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return run_bench(args.what, Path(args.out), args)
 
 
+def cmd_report(args: argparse.Namespace) -> int:
+    from ppad_opt.eval_report import format_tables
+    from ppad_opt.metrics.metrics_config import MetricsConfig
+    from ppad_opt.report import build_report
+
+    cfg = load_config(args.config, MetricsConfig) if args.config else MetricsConfig()
+    res = build_report(args.data, args.plans, args.out, cfg, worst=args.worst)
+    print(format_tables(res.evaluation))
+    print(f"report: {res.html} (also {res.markdown.name}, {res.samples_csv.name}, "
+          f"{len(res.images)} PNGs in {res.out_dir})")  # fmt: skip
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from learned.export import export_checkpoint
+
+    out = export_checkpoint(args.checkpoint, args.out, command=args.command)
+    print(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB, model and config only)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="ppad", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -230,6 +251,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--overwrite", action="store_true", help="regenerate everything")
     p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("report", help="the constraint-violation report, raw vs refined")
+    p.add_argument("--data", required=True, help="the cache the plans were made on")
+    p.add_argument("--plans", required=True, help="a plans file (raw, or raw + refined)")
+    p.add_argument("--out", required=True, help="report folder (CSV, Markdown, HTML, PNGs)")
+    p.add_argument("--config", help="a MetricsConfig YAML (default: configs/metrics.yaml)")
+    p.add_argument("--worst", type=int, default=6, help="BEV pictures of the N worst samples")
+    p.set_defaults(func=cmd_report)
+
+    from ppad_opt.viz.cli_viz import add_viz_parser  # matplotlib is imported when it runs
+
+    add_viz_parser(sub)
+
+    p = sub.add_parser("export", help="slim a training checkpoint for shipping and planning")
+    p.add_argument("--checkpoint", required=True, help="a checkpoint (.pt) or run directory")
+    p.add_argument("--out", required=True, help="the file to write")
+    p.add_argument("--command", help="how it was trained (default: the command it recorded)")
+    p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("bench", help="benchmarks, printed as ratios against named baselines")
     p.add_argument("what", choices=["data", "eval", "model", "refine"])

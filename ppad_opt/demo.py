@@ -1,16 +1,21 @@
 """`ppad demo` / `make demo`: the end-to-end job on the embedded demo world.
 
-At this stage of the project: generate the seeded demo world (a nuScenes v1.0-trainval
-dataroot), convert its train and val splits with the devkit, summarise both caches, train the
-ego-MLP shortcut baseline on the train split, plan the val split with it and with the `gt`,
-`constant-velocity` and `go-straight` baselines, and evaluate all four in one table (every
-convention and detector, GT floor). The world, caches and the ego-MLP checkpoint are reused
-when they exist (resumable), unless `overwrite`; plans and evaluation are recomputed (seconds).
+Generate the seeded demo world (a nuScenes v1.0-trainval dataroot), convert its train and val
+splits with the devkit, summarise both caches; plan the val split with the shipped PPAD `tiny`
+checkpoint (`checkpoints/ppad_tiny_demo.pt`, camera perception, trained on this world's train
+split: `checkpoints/README.md`), refine every plan with the OSQP layer against the network's
+own forecasts, and write the constraint-violation report (`ppad_opt.report`); train the
+ego-MLP shortcut baseline, plan with it and with the `gt`, `constant-velocity` and
+`go-straight` baselines; print one table of all of them, raw and refined (every convention and
+detector, GT floor, kinematics, collisions with predicted agents, the refiner's statuses),
+and where the report is. The world, caches and the ego-MLP checkpoint are reused when they
+exist (resumable), unless `overwrite`; plans, refinement, evaluation and report are recomputed.
 """
 
 import json
 from dataclasses import asdict
 from pathlib import Path
+from typing import Any
 
 from ppad_opt.atomic import atomic_write_json
 from ppad_opt.config import config_hash
@@ -59,7 +64,9 @@ def run_demo(out: Path, seed: int = 0, overwrite: bool = False) -> int:
     return 0
 
 
-EGO_MLP_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "train" / "ego_mlp.yaml"
+REPO = Path(__file__).resolve().parents[1]
+EGO_MLP_CONFIG = REPO / "configs" / "train" / "ego_mlp.yaml"
+SHIPPED_CHECKPOINT = REPO / "checkpoints" / "ppad_tiny_demo.pt"
 
 
 def _baselines(out: Path, retrain: bool) -> None:
@@ -86,11 +93,55 @@ def _baselines(out: Path, retrain: bool) -> None:
         result = train(cfg)
         print(f"ego-mlp: trained {result.step} steps in {result.wall_s:.1f} s -> {run_dir}")
     val = open_cache(out / "cache" / "val")
+    results = {"ppad": _ppad(out, val)}
     planners = {name: make_planner(name=name) for name in BASELINES}
     planners["ego-mlp"] = make_planner(checkpoint=run_dir)
-    results = {}
     for name, planner in planners.items():
         plans = plan(val, planner, out / "plans" / f"{name}.jsonl", progress=False)
         results[name] = evaluate(val, plans, out / "eval" / name, MetricsConfig(), progress=False)
     print(compare_tables(results))
     print(f"plans: {out / 'plans'}; metrics.json and per_sample.csv per planner: {out / 'eval'}")
+    print(f"report (raw vs refined PPAD plans): {out / 'report' / 'summary.html'}")
+
+
+def _ppad(out: Path, val: Any) -> Any:
+    """Plan val with the shipped checkpoint, refine against its forecasts, write the report;
+    returns the plans' `EvalResult` (`out/report/eval`)."""
+    from ppad_opt.pipeline import plan
+    from ppad_opt.planners import make_planner
+    from ppad_opt.refine_pipeline import refine_plans
+    from ppad_opt.report import build_report
+    from refine.config import RefineConfig
+
+    if not SHIPPED_CHECKPOINT.is_file():
+        raise FileNotFoundError(
+            f"the shipped PPAD checkpoint {SHIPPED_CHECKPOINT} is missing (a partial checkout?); "
+            "checkpoints/README.md says how it was trained"
+        )
+    plans = plan(val, make_planner(checkpoint=SHIPPED_CHECKPOINT), out / "plans" / "ppad.jsonl")
+    s = refine_plans(val, plans, plans, RefineConfig(), "predicted", workers=1)
+    print(f"ppad: refined {s.samples} plans, median {s.median_ms:.1f} ms per sample, fallback "
+          f"{100 * s.fallback_rate:.1f}%")  # fmt: skip
+    result = build_report(val, plans, out / "report").evaluation
+    _perception_floor(out, val)
+    return result
+
+
+def _perception_floor(out: Path, val: Any) -> None:
+    """Print what the ground truth itself scores as predictions (1, 1, 1, 0 by construction
+    of the metrics): the scale for the checkpoint's perception numbers in the table."""
+    from ppad_opt.metrics.perception_eval import (
+        gt_attributes,
+        gt_perception_records,
+        perception_metrics,
+    )
+
+    idx = list(range(len(val)))
+    gt = perception_metrics(val, list(zip(idx, gt_perception_records(val, idx), strict=True)),
+                            out / "perception_gt", attributes=gt_attributes(val, idx))  # fmt: skip
+    if gt is None or gt.detection is None or gt.map_ap is None:
+        return
+    m = gt.to_dict()["motion"]["vehicle"]
+    print(f"perception of the GT itself (the ceiling): NDS {gt.detection.nds:.3f}, mAP "
+          f"{gt.detection.mean_ap:.3f}, map mAP {gt.map_ap.mean_ap:.3f}, vehicle minADE "
+          f"{m['min_ade_m']:.3f} m")  # fmt: skip

@@ -165,7 +165,8 @@ def _refine_block(results: Mapping[str, EvalResult]) -> list[str]:
         r = res.metrics.get("refine")
         if r is None:
             continue
-        ms, shift, kin = r["refine_ms"], r["l2_shift_m"], r["kinematics_accepted"]
+        ms = res.timing.get("refine_ms") or {"samples": 0}
+        shift, kin = r["l2_shift_m"], r["kinematics_accepted"]
         which = ", ".join(f"{q} {n}" for q, n in kin["per_quantity"].items() if n) or "none"
         timing = (f"median {ms['median']:.1f} ms, p95 {ms['p95']:.1f} ms per sample"
                   if ms["samples"] else "not recorded")  # fmt: skip
@@ -232,6 +233,8 @@ def compare_tables(results: Mapping[str, EvalResult], metrics: Sequence[str] = (
     blocks += [_metric_block(results, key) for key in (metrics or tuple(METRIC_TITLES))]
     blocks += [_kinematics_block(results), _sizes_block(results)]
     blocks += [b for b in (_predicted_block(results), _refine_block(results)) if b]
+    blocks += [[f"perception of {name} (Table 3 of the paper)", *res.perception.format_lines()]
+               for name, res in results.items() if res.perception is not None]  # fmt: skip
     return "\n\n".join("\n".join(b) for b in blocks) + "\n"
 
 

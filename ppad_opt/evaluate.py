@@ -1,10 +1,9 @@
 """`evaluate`: planning metrics of a plans file on a cache, written as metrics.json + CSV.
 
-For every sample that passes `validate_plans`, the raw plan (and the refined one, when the plans
-carry refined plans) goes through `ppad_opt.metrics.evaluate_sample` (per-step L2, the three
-collision detectors, curb, and the same for the GT trajectory) and through the kinematic checks
-(`ppad_opt.kinematics`, on the plan densified to `cfg.knot_dt_s` from the ego velocity at t0).
-`PlanningAccumulator` then aggregates both conventions, the GT floor and the slices.
+Every sample that passes `validate_plans` is scored by `ppad_opt.eval_samples.evaluate_one`
+(its raw plan and, when the plans carry them, its refined one); `PlanningAccumulator` then
+aggregates both conventions, the GT floor and the slices, and `metrics_json` adds the
+kinematics, the refinement summary and the collisions with predicted agents.
 
 Distributed (`torchrun --nproc_per_node N`, RANK / WORLD_SIZE set): rank r evaluates the
 validated samples at positions r, r + N, ...; the per-sample results are gathered to every rank
@@ -19,36 +18,32 @@ nothing time- or machine-dependent), `per_sample.csv` (one row per sample and pl
 
 from __future__ import annotations
 
-import csv
 import hashlib
-import io
 import os
 import time
-from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from tqdm import tqdm
 
 from ppad_opt.atomic import atomic_write_json, atomic_write_text
 from ppad_opt.data.cache import Cache, open_cache
-from ppad_opt.kinematics import (
-    KINEMATIC_QUANTITIES,
-    KinematicReport,
-    check_kinematics,
-    dense_from_states,
-    densify,
+from ppad_opt.eval_samples import (
+    METRIC_VERSION,
+    PLAN_KINDS,
+    SampleEval,
+    evaluate_one,
+    kinematics_summary,
+    metrics_json,
+    per_sample_csv,
+    refine_times_of,
 )
 from ppad_opt.metrics.aggregate import PlanningAccumulator, PlanningResult
 from ppad_opt.metrics.metrics_config import MetricsConfig
-from ppad_opt.metrics.predicted_collision import predicted_collisions
-from ppad_opt.metrics.refine_effect import predicted_summary, refine_summary
-from ppad_opt.metrics.sample_metrics import SampleMetrics, evaluate_sample, sample_row
-from ppad_opt.plans import PlanRecord, PlansError, PlansHeader, read_plans
+from ppad_opt.metrics.refine_effect import refine_times
+from ppad_opt.plans import PlansError, PlansHeader, read_plans
 from ppad_opt.plans_validation import ValidationReport, validate_plans
-from ppad_opt.types import Command, SampleRecord
 
 __all__ = [
     "METRICS_FILE",
@@ -63,34 +58,9 @@ __all__ = [
     "kinematics_summary",
 ]
 
-# Bump when a number in metrics.json changes meaning (definitions, masking, keys).
-METRIC_VERSION = 1
 METRICS_FILE = "metrics.json"
 PER_SAMPLE_FILE = "per_sample.csv"
 TIMING_FILE = "timing.json"
-PLAN_KINDS: tuple[str, ...] = ("raw", "refined")
-
-
-@dataclass(frozen=True)
-class SampleEval:
-    """Everything computed for one sample: metrics and kinematic report per plan kind.
-
-    index: the cache sample index (the order of aggregation); metrics / kinematics: plan kind
-    ("raw", "refined") -> result; refine_status: the plans' refiner status, if any;
-    refine_ms: the refiner's time [ms], if recorded; shift_m: mean |refined - raw| over the
-    steps [m] (0 without refinement); predicted: plan kind -> (T,) bool collisions with the
-    plans' forecasts (`predicted_collision`), None when the plans carry none.
-    """
-
-    index: int
-    scene: str
-    frame: int
-    metrics: dict[str, SampleMetrics]
-    kinematics: dict[str, KinematicReport]
-    refine_status: str | None
-    refine_ms: float | None = None
-    shift_m: float = 0.0
-    predicted: dict[str, np.ndarray] | None = None
 
 
 @dataclass(frozen=True)
@@ -99,7 +69,11 @@ class EvalResult:
 
     name: the producing planner; planning / kinematics: plan kind -> aggregate; metrics: the
     content of metrics.json; files: what rank 0 wrote; seconds: wall time of the evaluation
-    [s]; world_size / rank: of this process (the CLI prints on rank 0 only).
+    [s]; world_size / rank: of this process (the CLI prints on rank 0 only); samples: the
+    per-sample results in cache order (`ppad report` reads them); perception: the
+    `perception_eval.PerceptionResult` of the plans' detections, map and forecasts (None when
+    they carry none), also under "perception" in metrics.json; timing: the content of
+    timing.json (wall time; the refiner's times per sample when its CSV is next to the plans).
     """
 
     name: str
@@ -112,6 +86,9 @@ class EvalResult:
     seconds: float
     world_size: int
     rank: int
+    samples: tuple[SampleEval, ...] = ()
+    perception: Any = None
+    timing: dict[str, Any] = field(default_factory=dict)
 
     @property
     def kinds(self) -> tuple[str, ...]:
@@ -122,84 +99,6 @@ class EvalResult:
     def samples_per_s(self) -> float:
         n = self.metrics["samples"]["evaluated"]
         return n / self.seconds if self.seconds > 0 else float("nan")
-
-
-# ----------------------------------------------------------------------------- per sample
-
-
-def evaluate_one(
-    index: int, scene: str, record: SampleRecord, plans: PlanRecord, cfg: MetricsConfig
-) -> SampleEval:
-    """Metrics and kinematics of the raw (and refined) plan of one sample.
-
-    record: the cache sample `index`; plans: its validated PlanRecord (plans (T, 2) [m],
-    planning frame). The kinematic densification starts from `record.ego_state.velocity_mps`.
-    """
-    kinds = {"raw": plans.ego_plan}
-    if plans.ego_plan_refined is not None:
-        kinds["refined"] = plans.ego_plan_refined
-    v0 = np.asarray(record.ego_state.velocity_mps, dtype=np.float64)
-    metrics, kin = {}, {}
-    for kind, plan in kinds.items():
-        metrics[kind] = evaluate_sample(record, plan, cfg)
-        knots = plans.refined_knots if kind == "refined" else None
-        if knots is not None:  # the trajectory the refiner committed to, not a new spline
-            dense = dense_from_states(
-                knots.xy, knots.velocity_mps, knots.accel_mps2, knots.knot_dt_s
-            )
-        else:
-            dense = densify(np.asarray(plan)[: cfg.num_steps], v0, cfg.step_dt_s, cfg.knot_dt_s)
-        kin[kind] = check_kinematics(dense, cfg.kinematics)
-    shift = 0.0
-    if plans.ego_plan_refined is not None:
-        diff = np.asarray(plans.ego_plan_refined) - np.asarray(plans.ego_plan)
-        shift = float(np.linalg.norm(diff[: cfg.num_steps], axis=-1).mean())
-    predicted = None
-    if plans.agent_forecasts is not None:
-        predicted = {
-            k: predicted_collisions(np.asarray(p)[: cfg.num_steps], plans.agent_forecasts, cfg)
-            for k, p in kinds.items()
-        }
-    return SampleEval(index, scene, record.frame_index, metrics, kin, plans.refine_status,
-                      plans.refine_ms, shift, predicted)  # fmt: skip
-
-
-def _violations(reports: Sequence[KinematicReport]) -> dict[str, Any]:
-    n = len(reports)
-    quantities: dict[str, Any] = {}
-    for q in KINEMATIC_QUANTITIES:
-        excess = np.array([r.excess[q] for r in reports], dtype=np.float64)
-        peak = np.array([r.max_value[q] for r in reports], dtype=np.float64)
-        hit = np.array([r.violating_knots[q] > 0 for r in reports], dtype=bool)
-        quantities[q] = {
-            "violation_rate": float(hit.mean()) if n else None,
-            "mean_excess_when_violated": float(excess[hit].mean()) if hit.any() else None,
-            "max_excess": float(excess.max()) if n else None,
-            "mean_peak": float(peak.mean()) if n else None,
-            "max_peak": float(peak.max()) if n else None,
-        }
-    any_hit = [r.any_violation for r in reports]
-    return {
-        "samples": n,
-        "any_violation_rate": float(np.mean(any_hit)) if n else None,
-        "quantities": quantities,
-    }
-
-
-def kinematics_summary(
-    reports: Sequence[KinematicReport], fut_valid: Sequence[bool], cfg: MetricsConfig
-) -> dict[str, Any]:
-    """Violation statistics over samples (units: those of each quantity, m/s, m/s^2, ...).
-
-    Per quantity: violation_rate (fraction of samples past the limit anywhere), max_excess
-    and mean_excess_when_violated (how far past the limit; None without violations),
-    mean_peak / max_peak (the per-sample largest magnitude); any_violation_rate overall.
-    The same again under "fut_valid" for the samples with a full 3 s future only (where a
-    `gt` plan is a real trajectory, not one held at its last point).
-    """
-    full = [r for r, ok in zip(reports, fut_valid, strict=True) if ok]
-    out = {"knot_dt_s": cfg.knot_dt_s, "limits": cfg.kinematics.as_dict()}
-    return {**out, **_violations(reports), "fut_valid": _violations(full)}
 
 
 # ----------------------------------------------------------------------------- distribution
@@ -232,127 +131,21 @@ class _Dist:
             self.dist.destroy_process_group()
 
 
+def _perception(cache: Cache, validation: ValidationReport, out_dir: Path) -> Any:
+    """Table 3's detection / map / motion scores of the validated records, or None when they
+    carry no perception (`perception_eval`; the devkit, imported only then, writes its files
+    under out_dir / "perception" on every rank: the same bytes)."""
+    records = validation.records
+    if not any(r.agent_forecasts is not None or r.map_vectors is not None for r in records):
+        return None
+    from ppad_opt.metrics.perception_eval import perception_metrics
+
+    pairs = list(zip(validation.indices, records, strict=True))
+    return perception_metrics(cache, pairs, out_dir / "perception")
+
+
 def _launched_distributed() -> bool:
     return int(os.environ.get("WORLD_SIZE", "1")) > 1
-
-
-# ----------------------------------------------------------------------------- files
-
-
-def _block(r: Any) -> dict[str, Any]:
-    """ConventionResult -> {"samples", "l2", "collision_<det>"..., "curb"} (NaN -> None)."""
-    d = r.to_dict()
-    out = {"samples": d["samples"], "l2": d["l2"]}
-    out.update({f"collision_{det}": v for det, v in d["collision"].items()})
-    out["curb"] = d["curb"]
-    return out
-
-
-def metrics_json(
-    header: PlansHeader,
-    validation: ValidationReport,
-    planning: dict[str, PlanningResult],
-    kinematics: dict[str, dict[str, Any]],
-    evals: Sequence[SampleEval],
-    cfg: MetricsConfig,
-    plans_sha256: str,
-) -> dict[str, Any]:
-    """The content of metrics.json (METRICS.md "Results files")."""
-    from ppad_opt.config import config_hash, to_dict
-
-    kinds = [k for k in PLAN_KINDS if k in planning]
-    raw = planning["raw"].to_dict()
-    conventions = list(raw["conventions"])
-    floor = {
-        c: {
-            (k if k == "curb" else f"collision_{k}"): v
-            for k, v in raw["gt_floor"][c].items()
-        }
-        for c in conventions
-    }  # fmt: skip
-    for c in conventions:
-        floor[c] = {"samples": raw["conventions"][c]["samples"], **floor[c]}
-    statuses: dict[str, int] = {}
-    for s in evals:
-        if s.refine_status is not None:
-            statuses[s.refine_status] = statuses.get(s.refine_status, 0) + 1
-    slices = {
-        name: {c: {k: _block(planning[k].slices[name][c]) for k in kinds} for c in conventions}
-        for name in planning["raw"].slices
-    }
-    extra: dict[str, Any] = {}
-    if "refined" in kinds:
-        extra["refine"] = refine_summary(
-            [s.refine_status or "" for s in evals], [s.refine_ms for s in evals],
-            [s.shift_m for s in evals], [s.kinematics["refined"] for s in evals],
-        )  # fmt: skip
-    with_forecasts = [s.predicted for s in evals if s.predicted is not None]
-    if with_forecasts:
-        hits = {k: [p[k] for p in with_forecasts] for k in kinds}
-        extra["predicted_collision"] = {
-            "samples": len(with_forecasts),
-            "min_prob": cfg.predicted_min_prob,
-            **predicted_summary(hits, cfg.horizon_steps, cfg.horizons_s),
-        }
-    return {
-        "metric_version": METRIC_VERSION,
-        "convention": {
-            c: {k: _block(planning[k].conventions[c]) for k in kinds} for c in conventions
-        },
-        "gt_floor": floor,
-        "flags": {
-            "ego_status_in_bev": header.flags.ego_status_in_bev,
-            "ego_status_in_planner": header.flags.ego_status_in_planner,
-            "command_source": header.flags.command_source,
-        },
-        "samples": {
-            "evaluated": len(evals),
-            "fut_valid": int(sum(s.metrics["raw"].fut_valid for s in evals)),
-            "skipped": validation.skipped,
-            "skipped_reasons": validation.skipped_reasons,
-            "ignored_records": validation.ignored_records,
-            "refine_status": dict(sorted(statuses.items())),
-        },
-        "slices": slices,
-        "kinematics": kinematics,
-        **extra,
-        "plans": {
-            "producer": header.to_dict()["producer"],
-            "dataset": header.to_dict()["dataset"],
-            "ppad_opt_version": header.ppad_opt_version,
-            "sha256": plans_sha256,
-        },
-        "config": {"hash": config_hash(cfg), "metrics": to_dict(cfg)},
-    }
-
-
-def per_sample_csv(evals: Sequence[SampleEval]) -> str:
-    """One row per sample and plan kind: plan, token, scene, frame, command (name), speed,
-    fut_valid, per-step validity / L2 / collisions per detector (plan and GT) / curb, then the
-    kinematic report (any violation; per quantity its peak and whether it is violated)."""
-    rows: list[dict[str, Any]] = []
-    for s in evals:
-        for kind in PLAN_KINDS:
-            if kind not in s.metrics:
-                continue
-            base = sample_row(s.metrics[kind])
-            row: dict[str, Any] = {"plan": kind, "sample_token": base.pop("sample_token")}
-            row.update(scene=s.scene, frame=s.frame)
-            row["command"] = Command(base.pop("command")).name.lower()
-            row.update(base)
-            kin = s.kinematics[kind]
-            row["kin_any_violation"] = int(kin.any_violation)
-            for q in KINEMATIC_QUANTITIES:
-                row[f"kin_{q}_peak"] = kin.max_value[q]
-                row[f"kin_{q}_violated"] = int(kin.violating_knots[q] > 0)
-            row["refine_status"] = s.refine_status if kind == "refined" else ""
-            rows.append(row)
-    buf = io.StringIO()
-    if rows:
-        writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
-        writer.writeheader()
-        writer.writerows(rows)
-    return buf.getvalue()
 
 
 # ----------------------------------------------------------------------------- evaluate
@@ -397,6 +190,9 @@ def evaluate(
             scene = str(cache.scenes[int(cache.scene_index[i])]["name"])
             local.append(evaluate_one(i, scene, cache.record(i), plans, cfg))
         evals = sorted(dist.gather(local) if dist else local, key=lambda s: s.index)
+        times = refine_times_of(plans_path) if validation.has_refined else {}
+        if times:  # from the refine run's CSV: wall-clock times stay out of metrics.json
+            evals = [replace(s, refine_ms=times.get(s.metrics["raw"].sample_token)) for s in evals]
         kinds = PLAN_KINDS if validation.has_refined else PLAN_KINDS[:1]
         planning, kinematics = {}, {}
         for kind in kinds:
@@ -410,17 +206,22 @@ def evaluate(
         metrics = metrics_json(
             header, validation, planning, kinematics, evals, cfg, hashlib.sha256(data).hexdigest()
         )
+        perception = _perception(cache, validation, Path(out_dir))
+        if perception is not None:
+            metrics["perception"] = perception.to_dict()
         seconds = time.perf_counter() - start
         out = Path(out_dir)
+        timing: dict[str, Any] = {
+            "seconds": seconds,
+            "samples_per_s": len(evals) / max(seconds, 1e-9),
+            "world_size": world,
+            "distributed_init_s": dist_init_s,  # importing torch + rendezvous
+        }
+        if validation.has_refined:
+            timing["refine_ms"] = refine_times([s.refine_ms for s in evals])
         if rank == 0:
             atomic_write_json(out / METRICS_FILE, metrics, indent=1)
             atomic_write_text(out / PER_SAMPLE_FILE, per_sample_csv(evals))
-            timing = {
-                "seconds": seconds,
-                "samples_per_s": len(evals) / max(seconds, 1e-9),
-                "world_size": world,
-                "distributed_init_s": dist_init_s,  # importing torch + rendezvous
-            }
             atomic_write_json(out / TIMING_FILE, timing, indent=1)
         if dist:
             dist.barrier()
@@ -438,4 +239,7 @@ def evaluate(
         seconds=seconds,
         world_size=world,
         rank=rank,
+        samples=tuple(evals),
+        perception=perception,
+        timing=timing,
     )

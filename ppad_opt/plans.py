@@ -12,10 +12,10 @@ x right, y forward) [m], T = 6 steps at 0.5 s. Commands are written by `Command`
 numbers are written as `null` (strict JSON) and read back as NaN, so validation can name them.
 
 Optional parts of a record (absent, not null, when a producer does not write them):
-`ego_plans_per_command`, `ego_plan_refined` + `refine_status` + `refine_ms` (+ `refined_knots`,
-the accepted trajectory at the refiner's knots), `agent_forecasts` (boxes, forecast modes with
+`ego_plans_per_command`, `ego_plan_refined` + `refine_status` (+ `refined_knots`, the accepted
+trajectory at the refiner's knots), `agent_forecasts` (boxes, forecast modes with
 their probabilities and, optionally, `velocity_mps` and `detection_score`) and `map_vectors`
-(the producer's map polylines with class and score). The last five were
+(the producer's map polylines with class and score). The last four were
 added to version 1 without a bump: they are optional and no existing field changed meaning, so
 files written before them read unchanged and readers that ignore them lose nothing. Bump
 `FORMAT_VERSION` only when a field changes meaning. Arrays with no rows (a sample without
@@ -188,8 +188,7 @@ class PlanRecord:
     ego_plan: (T, 2) [m] the plan for `command`; ego_plans_per_command: optional (3, T, 2),
     indexed by `Command`; ego_plan_refined: optional (T, 2) after refinement, with
     refine_status (the refiner's status string) and, for accepted solutions, refined_knots
-    (`RefinedKnots`, the trajectory the refiner checked); refine_ms: [ms] the refiner's time
-    for the sample (build, solve, checks; fallbacks included); agent_forecasts, map_vectors:
+    (`RefinedKnots`, the trajectory the refiner checked); agent_forecasts, map_vectors:
     optional, the producer's perception (`AgentForecasts`, `MapVectors`).
     """
 
@@ -200,7 +199,6 @@ class PlanRecord:
     ego_plan_refined: np.ndarray | None = None
     refine_status: str | None = None
     refined_knots: RefinedKnots | None = None
-    refine_ms: float | None = None
     agent_forecasts: AgentForecasts | None = None
     map_vectors: MapVectors | None = None
 
@@ -216,19 +214,11 @@ class PlanRecord:
                 out[name] = jsonable(value)
         if self.refine_status is not None:
             out["refine_status"] = self.refine_status
-        if self.refine_ms is not None:
-            out["refine_ms"] = jsonable(np.asarray(self.refine_ms, dtype=np.float64))
         for part in ("refined_knots", "agent_forecasts", "map_vectors"):
             value = getattr(self, part)
             if value is not None:
                 out[part] = value.to_dict()
         return out
-
-
-def _number(value: Any) -> float:
-    """A JSON number as float; anything else as NaN (validation reports it)."""
-    ok = isinstance(value, int | float) and not isinstance(value, bool)
-    return float(value) if ok else float("nan")
 
 
 def _command(value: Any, token: str, source: str) -> Command:
@@ -280,7 +270,6 @@ def record_from_dict(data: Any, source: str) -> PlanRecord:
             None if data.get("ego_plan_refined") is None else array_value(data["ego_plan_refined"])
         ),
         refine_status=None if status is None else str(status),
-        refine_ms=None if data.get("refine_ms") is None else _number(data["refine_ms"]),
         **parts,
     )  # fmt: skip
 

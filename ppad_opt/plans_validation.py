@@ -175,12 +175,6 @@ def record_problems(
         if record.ego_plan_refined is None:
             out.append(Problem(t, "refined_knots", "without ego_plan_refined", "missing"))
         out += _knot_problems(t, record.refined_knots, steps)
-    if record.refine_ms is not None and not (
-        np.isfinite(record.refine_ms) and record.refine_ms >= 0
-    ):
-        out.append(
-            Problem(t, "refine_ms", f"expected a time >= 0, got {record.refine_ms!r}", "range")
-        )
     if record.agent_forecasts is not None:
         out += _forecast_problems(t, record.agent_forecasts, steps)
     if record.map_vectors is not None:

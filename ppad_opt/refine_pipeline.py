@@ -3,7 +3,7 @@
 This is where the core composes the two engines' worlds: a `PlanRecord` (from any planner)
 plus its cache `SampleRecord` become a `refine.RefineInput`; the `RefineResult` goes back
 into the plans file as `ego_plan_refined` + `refine_status` (+ `refined_knots`, the accepted
-trajectory at the knots with its states) + `refine_ms`, and every number of the solve
+trajectory at the knots with its states), and every number of the solve
 into a per-sample CSV next to it. Obstacles are the plans file's own agent forecasts
 (`predicted`, what a planner would see) or the ground-truth agent futures (`gt`, for
 testing); road boundaries come from the cache's map vectors.
@@ -117,7 +117,7 @@ def refine_input(record: SampleRecord, plan: PlanRecord, obstacles: Obstacles) -
 
 REPORT_FIELDS = (
     "sample_token", "found", "status", "fallback_reason", "scp_passes", "iterations",
-    "build_ms", "solve_ms", "objective", "slack_used_m", "max_hard_row_violation",
+    "refine_ms", "build_ms", "solve_ms", "objective", "slack_used_m", "max_hard_row_violation",
     "kinematic_violation_before", "kinematic_violation_after", "collision_knots_before",
     "collision_knots_after", "boundary_knots_before", "boundary_knots_after",
     "fcl_hit_knots_before", "fcl_hit_knots_after", "fcl_swept_intervals_before",
@@ -145,6 +145,7 @@ def _report_row(token: str, r: RefineResult, plan: np.ndarray) -> dict[str, obje
         "fallback_reason": r.fallback_reason or "",
         "scp_passes": r.scp_passes,
         "iterations": r.iterations,
+        "refine_ms": round(1e3 * r.total_time_s, 4),
         "build_ms": round(1e3 * r.build_time_s, 4),
         "solve_ms": round(1e3 * r.solve_time_s, 4),
         "objective": r.objective,
@@ -221,7 +222,7 @@ def refine_plans(
     wall = time.perf_counter() - t0
     refined = [
         replace(by_token[t], ego_plan_refined=r.plan_xy, refine_status=_status(r),
-                refined_knots=_knots(r), refine_ms=1e3 * r.total_time_s)
+                refined_knots=_knots(r))
         for t, r in zip(tokens, results, strict=True)
     ]  # fmt: skip
     out = Path(out)

@@ -1,4 +1,5 @@
-"""`ppad demo` end to end on the real demo preset (slow: ~2 minutes on 2 cores)."""
+"""`ppad demo` end to end on the real demo preset with the shipped PPAD checkpoint (slow: ~3
+minutes on 2 cores)."""
 
 import json
 from pathlib import Path
@@ -40,9 +41,21 @@ def test_demo_world_has_turns_and_interactions_that_matter(tmp_path: Path, capsy
         assert stp3["gt"][detector]["avg"] == 0.0
         assert stp3["constant-velocity"][detector]["avg"] > 0.002  # > 0.2 %: several samples
     assert stp3["ego-mlp"]["l2"]["avg"] < stp3["constant-velocity"]["l2"]["avg"]
+    # the shipped PPAD checkpoint: better L2 than both baselines; its refined plans meet every
+    # kinematic limit wherever the refinement was accepted; the report is written
+    ppad = json.loads((tmp_path / "report" / "eval" / "metrics.json").read_text())
+    for other in ("constant-velocity", "go-straight"):
+        assert ppad["convention"]["stp3"]["raw"]["l2"]["avg"] < stp3[other]["l2"]["avg"]
+    assert ppad["refine"]["kinematics_accepted"]["violating"] == 0
+    assert ppad["refine"]["accepted"] > 0.8 * ppad["refine"]["samples"]
+    assert "ppad (refined)" in printed and "refinement of ppad" in printed
+    for name in ("summary.md", "summary.html", "samples.csv", "histograms.png"):
+        assert (tmp_path / "report" / name).stat().st_size > 0, name
+    assert len(list((tmp_path / "report").glob("worst_*.png"))) == 6
     # a second run finds everything in place and reproduces the same summary and metrics
     assert run_demo(tmp_path, seed=0) == 0
     assert "up to date" in capsys.readouterr().out
     assert json.loads((tmp_path / "summary.json").read_text()) == summary
     again = json.loads((tmp_path / "eval" / "ego-mlp" / "metrics.json").read_text())
     assert again == ev["ego-mlp"]
+    assert json.loads((tmp_path / "report" / "eval" / "metrics.json").read_text()) == ppad

@@ -1,5 +1,5 @@
-"""The refined parts of a plans record: the refiner's knots (`RefinedKnots`) and its time per
-sample (`refine_ms`): round trip, and validation naming the sample and the field."""
+"""The refined part of a plans record, the refiner's knots (`RefinedKnots`): round trip, and
+validation naming the sample and the field."""
 
 from __future__ import annotations
 
@@ -24,24 +24,26 @@ def knots(k: int = 31, dt: float = 0.1) -> RefinedKnots:
 
 
 def _refined(records, i: int, **changes):
-    records = [dataclasses.replace(r, ego_plan_refined=r.ego_plan, refine_status="solved",
-                                   refine_ms=1.5) for r in records]  # fmt: skip
+    records = [dataclasses.replace(r, ego_plan_refined=r.ego_plan, refine_status="solved")
+               for r in records]  # fmt: skip
     records[i] = dataclasses.replace(records[i], **changes)
     return records
 
 
-def test_knots_and_times_round_trip(cache: Cache, tmp_path: Path) -> None:  # noqa: F811
+def test_knots_round_trip(cache: Cache, tmp_path: Path) -> None:  # noqa: F811
     header, records = gt_plans(cache)
-    records = _refined(records, 0, refined_knots=knots(), refine_ms=3.25)
+    records = _refined(records, 0, refined_knots=knots())
     path = write_plans(tmp_path / "p.jsonl", header, records)
     line = json.loads(path.read_text().splitlines()[1])
-    assert line["refine_ms"] == 3.25 and line["refined_knots"]["knot_dt_s"] == 0.1
+    assert line["refined_knots"]["knot_dt_s"] == 0.1 and "refined_knots" not in json.loads(
+        path.read_text().splitlines()[2]
+    )
     _, back = read_plans(path)
     k = back[0].refined_knots
-    assert k is not None and k.knot_dt_s == 0.1 and back[0].refine_ms == 3.25
+    assert k is not None and k.knot_dt_s == 0.1
     for name in ("xy", "velocity_mps", "accel_mps2"):
         np.testing.assert_array_equal(getattr(k, name), getattr(knots(), name), err_msg=name)
-    assert back[1].refined_knots is None and back[1].refine_ms == 1.5
+    assert back[1].refined_knots is None
     validate_plans(header, back, cache)
 
 
@@ -53,7 +55,6 @@ CASES = {
     "nan velocity": ({"refined_knots": dataclasses.replace(
         knots(), velocity_mps=np.full((31, 2), np.nan))}, "refined_knots.velocity_mps",
         "non-finite"),
-    "negative time": ({"refine_ms": -1.0}, "refine_ms", "expected a time >= 0"),
     "knots without a refined plan": ({"refined_knots": knots(), "ego_plan_refined": None},
                                      "refined_knots", "without ego_plan_refined"),
 }  # fmt: skip

@@ -3,7 +3,6 @@
 - status_counts: the plans' `refine_status` by kind: "solved", "solved inaccurate" (accepted
   after the post-check), "fallback: <why>" (the reason's first clause; the refined plan is then
   the raw one); fallback_rate = fallbacks / samples;
-- refine_ms: median / p95 / mean / max of the per-sample refiner time, when the plans carry it;
 - l2_shift_m: per sample, the mean over the T steps of |refined - raw| [m] (0 for fallbacks);
   mean / median / max over all samples and over the accepted ones;
 - kinematics_accepted: the samples whose refinement was accepted, how many of them still
@@ -26,7 +25,7 @@ import numpy as np
 
 from ppad_opt.kinematics import KINEMATIC_QUANTITIES, KinematicReport
 
-__all__ = ["FALLBACK_PREFIX", "predicted_summary", "refine_summary", "status_kind"]
+__all__ = ["FALLBACK_PREFIX", "predicted_summary", "refine_summary", "refine_times", "status_kind"]
 
 FALLBACK_PREFIX = "fallback: "
 
@@ -50,29 +49,33 @@ def _stats(values: Sequence[float], pcts: bool = False) -> dict[str, float | Non
     return {k: float(v) for k, v in found.items()}
 
 
+def refine_times(refine_ms: Sequence[float | None]) -> dict[str, float | int | None]:
+    """median / p95 / mean / max of the per-sample refiner times [ms] that were recorded, and
+    how many: the "refine_ms" of timing.json (times are not in metrics.json, which a rerun
+    reproduces to the byte)."""
+    times = [t for t in refine_ms if t is not None]
+    return {**_stats(times, pcts=True), "samples": len(times)}
+
+
 def refine_summary(
     statuses: Sequence[str],
-    refine_ms: Sequence[float | None],
     shifts_m: Sequence[float],
     refined_kinematics: Sequence[KinematicReport],
 ) -> dict[str, Any]:
     """The "refine" block (module docstring) of one plans file's evaluated samples, in order:
-    statuses, times [ms] (None when not recorded), L2 shifts [m] and the refined plans'
-    kinematic reports."""
+    statuses, L2 shifts [m] and the refined plans' kinematic reports."""
     n = len(statuses)
     kinds: dict[str, int] = {}
     for s in statuses:
         kinds[status_kind(s)] = kinds.get(status_kind(s), 0) + 1
     accepted = [not s.startswith(FALLBACK_PREFIX) for s in statuses]
     reports = [r for r, ok in zip(refined_kinematics, accepted, strict=True) if ok]
-    times = [t for t in refine_ms if t is not None]
     return {
         "samples": n,
         "status_counts": dict(sorted(kinds.items())),
         "accepted": int(sum(accepted)),
         "fallbacks": n - int(sum(accepted)),
         "fallback_rate": (n - sum(accepted)) / n if n else None,
-        "refine_ms": _stats(times, pcts=True) | {"samples": len(times)},
         "l2_shift_m": {
             "all": _stats(shifts_m),
             "accepted": _stats([d for d, ok in zip(shifts_m, accepted, strict=True) if ok]),

@@ -6,7 +6,12 @@ import numpy as np
 import pytest
 
 from ppad_opt.kinematics import KinematicLimits, check_kinematics, densify
-from ppad_opt.metrics.refine_effect import predicted_summary, refine_summary, status_kind
+from ppad_opt.metrics.refine_effect import (
+    predicted_summary,
+    refine_summary,
+    refine_times,
+    status_kind,
+)
 
 FALLBACK = "fallback: kinematic re-check failed after 8 passes: curvature 0.5 > 0.2"
 
@@ -29,13 +34,15 @@ def test_summary_counts_times_shifts_and_accepted_violations_by_hand():
     fast = _report(20.0)  # over the speed limit
     assert fast.any_violation and not _report(5.0).any_violation
     got = refine_summary(
-        ["solved", "solved", FALLBACK], [2.0, 4.0, None], [0.2, 0.4, 0.0],
+        ["solved", "solved", FALLBACK], [0.2, 0.4, 0.0],
         [_report(5.0), fast, fast],
     )  # fmt: skip
     assert got["samples"] == 3 and got["accepted"] == 2 and got["fallbacks"] == 1
     assert got["fallback_rate"] == pytest.approx(1 / 3)
     assert got["status_counts"] == {status_kind(FALLBACK): 1, "solved": 2}
-    assert got["refine_ms"]["samples"] == 2 and got["refine_ms"]["median"] == pytest.approx(3.0)
+    times = refine_times([2.0, 4.0, None])
+    assert times["samples"] == 2 and times["median"] == pytest.approx(3.0)
+    assert times["max"] == pytest.approx(4.0)
     assert got["l2_shift_m"]["all"]["mean"] == pytest.approx(0.2)
     assert got["l2_shift_m"]["accepted"]["mean"] == pytest.approx(0.3)
     assert got["l2_shift_m"]["all"]["max"] == pytest.approx(0.4)

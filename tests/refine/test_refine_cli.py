@@ -217,7 +217,6 @@ def test_eval_of_refined_plans_reports_what_refinement_changed(cv_plans, tmp_pat
                  "--obstacles", "gt"]) == 0  # fmt: skip
     _, records = read_plans(out)
     for rec in records:
-        assert rec.refine_ms is not None and rec.refine_ms > 0
         fallback = rec.refine_status.startswith("fallback: ")
         assert (rec.refined_knots is None) == fallback
         if not fallback:  # the 0.5 s plan is the knots' resampling
@@ -229,7 +228,9 @@ def test_eval_of_refined_plans_reports_what_refinement_changed(cv_plans, tmp_pat
     assert r["fallback_rate"] == pytest.approx(r["fallbacks"] / r["samples"])
     assert r["kinematics_accepted"]["samples"] == r["accepted"]
     assert r["kinematics_accepted"]["violating"] == 0
-    assert r["refine_ms"]["samples"] == len(records) and r["refine_ms"]["median"] > 0
+    # times come from the refine CSV next to the plans, into timing.json, not metrics.json
+    ms = res.timing["refine_ms"]
+    assert ms["samples"] == len(records) and ms["median"] > 0 and "refine_ms" not in r
     shifts = [float(np.linalg.norm(x.ego_plan_refined - x.ego_plan, axis=-1).mean())
               for x in records]  # fmt: skip
     assert r["l2_shift_m"]["all"]["mean"] == pytest.approx(float(np.mean(shifts)))

@@ -1,0 +1,203 @@
+"""`build_report`: evaluate a plans file and write its constraint-violation report.
+
+Files in the report folder (each written atomically): `eval/` (metrics.json, per_sample.csv,
+timing.json of `ppad eval`), `samples.csv` (`rows.sample_rows`: every constraint, raw and
+refined, and the solver status per sample), `histograms.png` (`plots`), `worst_<k>_<token>.png`
+(BEV pictures of the `worst` samples by `rows.severity`, violating steps crossed), and
+`summary.md` / `summary.html` (the same content: headline table raw vs refined, the refiner's
+statuses, fallbacks, times and L2 shift, the pictures and every table of `ppad eval`).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from ppad_opt.atomic import atomic_write_text
+from ppad_opt.data.cache import Cache, open_cache
+from ppad_opt.eval_report import format_tables
+from ppad_opt.evaluate import EvalResult, evaluate
+from ppad_opt.metrics.metrics_config import MetricsConfig
+from ppad_opt.plans import read_plans
+from ppad_opt.report.document import Block, Heading, Image, Pre, Table, Text, to_html, to_markdown
+from ppad_opt.report.plots import histograms_png
+from ppad_opt.report.rows import sample_rows, severity, violating_steps, worst_samples
+
+__all__ = ["ReportResult", "build_report"]
+
+
+@dataclass(frozen=True)
+class ReportResult:
+    """What `build_report` wrote: the folder, its files, and the evaluation behind them."""
+
+    out_dir: Path
+    samples_csv: Path
+    markdown: Path
+    html: Path
+    images: tuple[Path, ...]
+    evaluation: EvalResult
+
+
+_PICTURE = "GT, raw and refined plans with map, agents and forecasts; crosses: violating steps"
+
+
+def _pct(v: float | None) -> str:
+    return "-" if v is None else f"{100.0 * v:.2f}"
+
+
+def _num(v: float | None, digits: int = 3) -> str:
+    return "-" if v is None else f"{v:.{digits}f}"
+
+
+def _headline(res: EvalResult) -> Table:
+    """Raw vs refined on the numbers a reader looks at first."""
+    m, kinds = res.metrics, res.kinds
+    conv = m["convention"]
+    rows: list[tuple[str, ...]] = []
+
+    def add(label: str, get: Any, fmt: Any) -> None:
+        rows.append((label, *(fmt(get(k)) for k in kinds)))
+
+    for c in ("stp3", "uniad"):
+        add(f"L2 {c} avg [m]", lambda k, c=c: conv[c][k]["l2"]["avg"], _num)
+    for key in ("collision_box", "collision_grid", "collision_grid_uniad", "curb"):
+        add(f"{key} stp3 avg [%]", lambda k, key=key: conv["stp3"][k][key]["avg"], _pct)
+    if "predicted_collision" in m:
+        add(
+            "collision with predicted agents by 3 s [%]",
+            lambda k: m["predicted_collision"][k].get("3s"),
+            _pct,
+        )
+    add(
+        "kinematic violation, any [% samples]",
+        lambda k: m["kinematics"][k]["any_violation_rate"],
+        _pct,
+    )
+    for q, info in m["kinematics"]["raw"]["quantities"].items():
+        add(
+            f"  {q} [% samples]",
+            lambda k, q=q: m["kinematics"][k]["quantities"][q]["violation_rate"],
+            _pct,
+        )
+        del info
+    return Table(("metric", *kinds), tuple(rows))
+
+
+def _refine_blocks(res: EvalResult) -> list[Block]:
+    r = res.metrics.get("refine")
+    if r is None:
+        return [Text("The plans carry no refined plans (plan with --refine or run ppad refine).")]
+    ms = res.timing.get("refine_ms") or {"median": None, "p95": None}
+    shift, kin = r["l2_shift_m"]["all"], r["kinematics_accepted"]
+    statuses = Table(
+        ("refiner status", "samples"), tuple((k, str(v)) for k, v in r["status_counts"].items())
+    )
+    return [
+        Text(
+            f"{r['samples']} samples: {r['accepted']} refined plans accepted, {r['fallbacks']} "
+            f"fell back to the raw plan (fallback rate {_pct(r['fallback_rate'])}%). Refine "
+            f"time per sample: median {_num(ms['median'], 1)} ms, p95 {_num(ms['p95'], 1)} ms. "
+            f"L2 shift refined vs raw: mean {_num(shift['mean'])} m, max {_num(shift['max'])} m. "
+            f"Accepted plans violating a kinematic limit: {kin['violating']} of "
+            f"{kin['samples']}."
+        ),
+        statuses,
+    ]
+
+
+def build_report(
+    cache: Cache | str | Path,
+    plans_path: str | Path,
+    out_dir: str | Path,
+    cfg: MetricsConfig | None = None,
+    worst: int = 6,
+    progress: bool = True,
+) -> ReportResult:
+    """Evaluate `plans_path` on `cache` and write the report into `out_dir` (module docstring).
+    Raises what `evaluate` raises for plans that do not fit the cache."""
+    from ppad_opt.viz.scene import render_sample
+
+    cfg = cfg or MetricsConfig()
+    cache = cache if isinstance(cache, Cache) else open_cache(cache)
+    out = Path(out_dir)
+    res = evaluate(cache, plans_path, out / "eval", cfg, progress=progress)
+    evals = list(res.samples)
+    rows = sample_rows(evals)
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    samples_csv = atomic_write_text(out / "samples.csv", buf.getvalue())
+    limits = cfg.kinematics.as_dict()
+    images = [histograms_png(evals, limits, out / "histograms.png")]
+    _, records = read_plans(plans_path)
+    by_token = {r.sample_token: r for r in records}
+    chosen = worst_samples(evals, limits, worst)
+    picked_rows = []
+    for rank, s in enumerate(tqdm(chosen, desc="report pictures", disable=not progress), 1):
+        token = cache.tokens[s.index]
+        marks = {k: violating_steps(s, k) for k in s.metrics}
+        png = out / f"worst_{rank}_{token[:8]}.png"
+        images.append(
+            render_sample(cache, s.index, plans=by_token[token], out_png=png, marks=marks)
+        )
+        kin = s.kinematics["raw"]
+        broken = ", ".join(q for q in kin.excess if kin.violating_knots[q]) or "none"
+        picked_rows.append(
+            (
+                str(rank),
+                token[:8],
+                s.scene,
+                str(s.frame),
+                f"{severity(s, limits):.2f}",
+                broken,
+                s.refine_status or "-",
+            )
+        )
+    header, m = res.header, res.metrics
+    blocks: list[Block] = [
+        Heading("ppad-opt constraint-violation report", 1),
+        Text(
+            f"Plans {plans_path} (planner {header.producer.planner}, checkpoint "
+            f"{header.producer.checkpoint_sha256 or '-'}) on {header.dataset.version}/"
+            f"{header.dataset.split}: {m['samples']['evaluated']} samples, "
+            f"{m['samples']['fut_valid']} with a full 3 s future. Flags: ego_status_in_bev="
+            f"{header.flags.ego_status_in_bev}, ego_status_in_planner="
+            f"{header.flags.ego_status_in_planner}, command_source="
+            f"{header.flags.command_source}."
+        ),
+        Heading("Raw vs refined"),
+        _headline(res),
+        Heading("Refinement"),
+        *_refine_blocks(res),
+        Heading("Each constraint, raw vs refined"),
+        Image(
+            images[0].name,
+            "per-sample peak / limit of each kinematic quantity, L2, L2 shift and refine time",
+        ),
+        Heading(f"The {len(chosen)} worst samples (raw plan)"),
+        Table(
+            (
+                "rank",
+                "sample",
+                "scene",
+                "frame",
+                "severity",
+                "raw kinematic violations",
+                "refiner status",
+            ),
+            tuple(picked_rows),
+        ),
+        *(Image(p.name, f"worst sample {i}: {_PICTURE}") for i, p in enumerate(images[1:], 1)),
+        Heading("Every table of ppad eval"),
+        Pre(format_tables(res)),
+        Text(f"Per-sample data: {samples_csv.name}; metrics: eval/metrics.json."),
+    ]
+    md = atomic_write_text(out / "summary.md", to_markdown(blocks))
+    page = atomic_write_text(out / "summary.html", to_html(blocks, "ppad-opt report"))
+    return ReportResult(out, samples_csv, md, page, tuple(images), res)

@@ -1,0 +1,33 @@
+"""Bird's-eye-view pictures of cache samples and scenes, with their plans (`ppad viz`).
+
+`draw_bev` draws one sample in its planning frame on a matplotlib Axes; `render_sample` /
+`render_scene` write PNGs (and an mp4 when ffmpeg is available); `cli_viz` is the subcommand.
+"""
+
+from ppad_opt.viz.bev import GIDS, PLAN_KINDS, BevStyle, agent_kind, draw_bev
+from ppad_opt.viz.scene import (
+    SceneRender,
+    frame_filename,
+    plan_marks,
+    render_sample,
+    render_scene,
+    sample_index,
+    scene_indices,
+    scene_name_of,
+)
+
+__all__ = [
+    "GIDS",
+    "PLAN_KINDS",
+    "BevStyle",
+    "SceneRender",
+    "agent_kind",
+    "draw_bev",
+    "frame_filename",
+    "plan_marks",
+    "render_sample",
+    "render_scene",
+    "sample_index",
+    "scene_indices",
+    "scene_name_of",
+]

@@ -1,0 +1,109 @@
+"""`ppad viz`: bird's-eye-view PNGs of one sample or of a whole scene (plus an mp4).
+
+    ppad viz --data CACHE [--plans PLANS.jsonl] (--sample TOKEN | --index I | --scene NAME)
+             --out DIR [--mp4] [--no-progress]
+
+With --plans the file is validated against the cache (`validate_plans`, skip_invalid: a
+sample whose plan is invalid is drawn without plans; plans of another dataset are an error),
+and the waypoints of the raw / refined plans that collide with the predicted agents or the
+GT boxes, or cross the curb, are crossed out (`plan_marks`). Errors are ValueErrors (PlansError,
+CacheError), reported by the `ppad` entry point.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from ppad_opt.data.cache import Cache, open_cache
+from ppad_opt.plans import PlanRecord, read_plans
+from ppad_opt.plans_validation import validate_plans
+from ppad_opt.viz.scene import (
+    frame_filename,
+    plan_marks,
+    render_sample,
+    render_scene,
+    sample_index,
+    scene_indices,
+)
+
+__all__ = ["add_viz_parser", "run_viz"]
+
+USAGE = (
+    "ppad viz --data CACHE [--plans PLANS.jsonl] (--sample TOKEN | --index I | --scene NAME) "
+    "--out DIR [--mp4] [--no-progress]"
+)
+
+
+def add_viz_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Add the `viz` subcommand (handler `run_viz` in `func`) to an argparse subparsers."""
+    p = subparsers.add_parser(
+        "viz", help="bird's-eye-view PNGs of a sample or a scene (and an mp4)", usage=USAGE
+    )
+    p.add_argument("--data", required=True, help="a cache written by ppad convert")
+    p.add_argument("--plans", help="a plans file of that cache (plans, forecasts, map, marks)")
+    which = p.add_mutually_exclusive_group(required=True)
+    which.add_argument("--sample", metavar="TOKEN", help="one sample, by token")
+    which.add_argument("--index", type=int, metavar="I", help="one sample, by cache index")
+    which.add_argument("--scene", metavar="NAME", help="every sample of a scene, in frame order")
+    p.add_argument("--out", required=True, help="directory for the PNGs (and the mp4)")
+    p.add_argument("--mp4", action="store_true", help="--scene: also an mp4 (needs ffmpeg)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run_viz)
+
+
+def _load_plans(path: str, cache: Cache) -> tuple[dict[str, PlanRecord], int]:
+    """The valid plans by token and the number of cache samples without one."""
+    header, records = read_plans(path)
+    report = validate_plans(header, records, cache, skip_invalid=True)
+    return {r.sample_token: r for r in report.records}, report.skipped
+
+
+def _marks(
+    cache: Cache, indices: list[int], plans: dict[str, PlanRecord]
+) -> dict[str, dict[str, np.ndarray]]:
+    out = {}
+    for i in indices:
+        token = cache.tokens[i]
+        if token in plans:
+            out[token] = plan_marks(cache.record(i), plans[token])
+    return out
+
+
+def run_viz(args: argparse.Namespace) -> int:
+    """Render what `args` asks for (module docstring), print where it went; returns 0."""
+    if args.mp4 and args.scene is None:
+        raise ValueError("--mp4 needs --scene (an mp4 of one frame is not a video)")
+    cache = open_cache(args.data)
+    plans: dict[str, PlanRecord] = {}
+    if args.plans:
+        plans, skipped = _load_plans(args.plans, cache)
+        if skipped:
+            print(f"{skipped} sample(s) have no valid plan in {args.plans}: drawn without plans")
+    out = Path(args.out)
+    if args.scene is not None:
+        indices = scene_indices(cache, args.scene)
+        res = render_scene(
+            cache, args.scene, plans, out, mp4=args.mp4,
+            marks_by_token=_marks(cache, indices, plans), progress=not args.no_progress,
+        )  # fmt: skip
+        print(f"wrote {len(res.frames)} frame(s) of {args.scene} to {out}")
+        if res.mp4 is not None:
+            print(f"wrote {res.mp4}")
+        elif res.message:
+            print(res.message)
+        return 0
+    if args.sample is not None:
+        index = sample_index(cache, args.sample)
+    elif not 0 <= args.index < len(cache):
+        raise ValueError(f"--index {args.index} out of range: the cache has {len(cache)} samples")
+    else:
+        index = args.index
+    record = cache.record(index)
+    plan = plans.get(record.sample_token)
+    marks = _marks(cache, [index], plans).get(record.sample_token)
+    png = render_sample(cache, index, plan, out_png=out / frame_filename(record), marks=marks)
+    print(f"wrote {png}")
+    return 0
