@@ -10,8 +10,10 @@ forecasts), `k_kinematic_any`, and per kinematic quantity q `k_<q>_peak` (its la
 units of `KinematicLimits`) and `k_<q>_excess` (how far past the limit, 0 when within).
 
 `severity` ranks samples for the report's pictures: for the raw plan, the sum over quantities
-of excess / limit, plus 1 for each of a box collision, a curb crossing and a predicted-agent
-collision; ties by the raw mean L2, then cache order.
+of min(excess / limit, 1), plus 1 for each of a box collision, a curb crossing and a
+predicted-agent collision; ties by the raw mean L2, then cache order. The cap keeps a car at
+walking pace, whose tiny sideways step is a huge curvature, from outranking a plan that
+breaks several limits or hits something.
 """
 
 from __future__ import annotations
@@ -77,7 +79,7 @@ def severity(s: SampleEval, limits: Mapping[str, float]) -> float:
     """How badly the raw plan of `s` breaks its constraints (module docstring)."""
     kin, m = s.kinematics["raw"], s.metrics["raw"]
     valid = m.valid.astype(bool)
-    score = sum(kin.excess[q] / limits[q] for q in KINEMATIC_QUANTITIES)
+    score = sum(min(kin.excess[q] / limits[q], 1.0) for q in KINEMATIC_QUANTITIES)
     score += float((m.collision["box"] & ~m.gt_collision["box"] & valid).any())
     score += float((m.curb & ~m.gt_curb & valid).any())
     if s.predicted is not None:
