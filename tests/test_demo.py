@@ -51,7 +51,8 @@ def test_demo_world_has_turns_and_interactions_that_matter(tmp_path: Path, capsy
     assert "ppad (refined)" in printed and "refinement of ppad" in printed
     for name in ("summary.md", "summary.html", "samples.csv", "histograms.png"):
         assert (tmp_path / "report" / name).stat().st_size > 0, name
-    assert len(list((tmp_path / "report").glob("worst_*.png"))) == 6
+    pictures = list((tmp_path / "report").glob("worst_*.png"))
+    assert len(pictures) == 12 and sum(p.stem.endswith("_cam") for p in pictures) == 6
     # a second run finds everything in place and reproduces the same summary and metrics
     assert run_demo(tmp_path, seed=0) == 0
     assert "up to date" in capsys.readouterr().out

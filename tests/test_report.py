@@ -51,11 +51,12 @@ def test_report_of_refined_plans_has_csv_summary_and_readable_pngs(plans, tmp_pa
     md, page = res.markdown.read_text(), res.html.read_text()
     for text in ("Raw vs refined", "Refinement", "fallback rate", "worst samples", "L2 stp3"):
         assert text in md and text in page, text
-    assert len(res.images) == 4  # histograms + 3 worst samples
+    assert len(res.images) == 7  # histograms + 3 worst samples in BEV and in CAM_FRONT
     for png in res.images:
         assert f"({png.name})" in md and f'src="{png.name}"' in page
     width, height = BevStyle().pixels
     assert imread(res.images[1]).shape[:2] == (height, width)
+    assert res.images[2].name.endswith("_cam.png") and imread(res.images[2]).shape[1] >= 900
     assert imread(res.images[0]).shape[0] > 500
 
 

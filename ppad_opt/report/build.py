@@ -3,7 +3,8 @@
 Files in the report folder (each written atomically): `eval/` (metrics.json, per_sample.csv,
 timing.json of `ppad eval`), `samples.csv` (`rows.sample_rows`: every constraint, raw and
 refined, and the solver status per sample), `histograms.png` (`plots`), `worst_<k>_<token>.png`
-(BEV pictures of the `worst` samples by `rows.severity`, violating steps crossed), and
+(BEV pictures of the `worst` samples by `rows.severity`, violating steps crossed),
+`worst_<k>_<token>_cam.png` (their plans projected into CAM_FRONT), and
 `summary.md` / `summary.html` (the same content: headline table raw vs refined, the refiner's
 statuses, fallbacks, times and L2 shift, the pictures and every table of `ppad eval`).
 """
@@ -44,6 +45,13 @@ class ReportResult:
 
 
 _PICTURE = "GT, raw and refined plans with map, agents and forecasts; crosses: violating steps"
+
+
+def _caption(png: Path) -> str:
+    rank = png.stem.split("_")[1]
+    if png.stem.endswith("_cam"):
+        return f"worst sample {rank} in CAM_FRONT: the plans on the ground"
+    return f"worst sample {rank}: {_PICTURE}"
 
 
 def _pct(v: float | None) -> str:
@@ -117,9 +125,13 @@ def build_report(
     cfg: MetricsConfig | None = None,
     worst: int = 6,
     progress: bool = True,
+    camera: bool = True,
 ) -> ReportResult:
     """Evaluate `plans_path` on `cache` and write the report into `out_dir` (module docstring).
-    Raises what `evaluate` raises for plans that do not fit the cache."""
+    camera: also project the worst samples' plans into CAM_FRONT (`viz.camera`; skipped, with
+    a line in the summary, when the cache's dataroot has no images). Raises what `evaluate`
+    raises for plans that do not fit the cache."""
+    from ppad_opt.viz.camera import render_camera
     from ppad_opt.viz.scene import render_sample
 
     cfg = cfg or MetricsConfig()
@@ -139,13 +151,19 @@ def build_report(
     by_token = {r.sample_token: r for r in records}
     chosen = worst_samples(evals, limits, worst)
     picked_rows = []
+    missing: list[str] = []
     for rank, s in enumerate(tqdm(chosen, desc="report pictures", disable=not progress), 1):
         token = cache.tokens[s.index]
         marks = {k: violating_steps(s, k) for k in s.metrics}
         png = out / f"worst_{rank}_{token[:8]}.png"
-        images.append(
-            render_sample(cache, s.index, plans=by_token[token], out_png=png, marks=marks)
-        )
+        plans = by_token[token]
+        images.append(render_sample(cache, s.index, plans=plans, out_png=png, marks=marks))
+        if camera:
+            cam_png = png.with_name(png.stem + "_cam.png")
+            try:
+                images.append(render_camera(cache, s.index, plans, out_png=cam_png, marks=marks))
+            except (FileNotFoundError, ValueError) as exc:  # a cache without images
+                missing.append(str(exc))
         kin = s.kinematics["raw"]
         broken = ", ".join(q for q in kin.excess if kin.violating_knots[q]) or "none"
         picked_rows.append(
@@ -193,7 +211,8 @@ def build_report(
             ),
             tuple(picked_rows),
         ),
-        *(Image(p.name, f"worst sample {i}: {_PICTURE}") for i, p in enumerate(images[1:], 1)),
+        *(Image(p.name, _caption(p)) for p in images[1:]),
+        *([Text(f"No CAM_FRONT pictures: {missing[0]}")] if missing else []),
         Heading("Every table of ppad eval"),
         Pre(format_tables(res)),
         Text(f"Per-sample data: {samples_csv.name}; metrics: eval/metrics.json."),

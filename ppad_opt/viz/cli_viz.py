@@ -20,6 +20,7 @@ import numpy as np
 from ppad_opt.data.cache import Cache, open_cache
 from ppad_opt.plans import PlanRecord, read_plans
 from ppad_opt.plans_validation import validate_plans
+from ppad_opt.viz.camera import render_camera
 from ppad_opt.viz.scene import (
     frame_filename,
     plan_marks,
@@ -33,7 +34,7 @@ __all__ = ["add_viz_parser", "run_viz"]
 
 USAGE = (
     "ppad viz --data CACHE [--plans PLANS.jsonl] (--sample TOKEN | --index I | --scene NAME) "
-    "--out DIR [--mp4] [--no-progress]"
+    "--out DIR [--mp4] [--camera] [--no-progress]"
 )
 
 
@@ -50,6 +51,8 @@ def add_viz_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParse
     which.add_argument("--scene", metavar="NAME", help="every sample of a scene, in frame order")
     p.add_argument("--out", required=True, help="directory for the PNGs (and the mp4)")
     p.add_argument("--mp4", action="store_true", help="--scene: also an mp4 (needs ffmpeg)")
+    p.add_argument("--camera", action="store_true",
+                   help="--sample / --index: also the plans projected into CAM_FRONT")  # fmt: skip
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run_viz)
 
@@ -106,4 +109,8 @@ def run_viz(args: argparse.Namespace) -> int:
     marks = _marks(cache, [index], plans).get(record.sample_token)
     png = render_sample(cache, index, plan, out_png=out / frame_filename(record), marks=marks)
     print(f"wrote {png}")
+    if args.camera:
+        cam = render_camera(cache, index, plan, out_png=png.with_name(png.stem + "_cam.png"),
+                            marks=marks)  # fmt: skip
+        print(f"wrote {cam}")
     return 0

@@ -280,6 +280,10 @@ def test_run_viz_writes_a_sample_with_plans_and_prints_where(
     (png,) = (tmp_path / "out").iterdir()
     assert token[:8] in png.name and imread(png).shape[2] == 4
     assert f"wrote {png}" in capsys.readouterr().out
+    args.camera, args.out = True, str(tmp_path / "cam")
+    assert run_viz(args) == 0
+    names = sorted(p.name for p in (tmp_path / "cam").iterdir())
+    assert names == [png.name, png.stem + "_cam.png"]
 
 
 def test_run_viz_scene_by_index_and_errors(
