@@ -59,14 +59,14 @@ def evaluate(
         return {}
     if sums is None:
         sums = torch.zeros(len(names) + 5, dtype=torch.float64, device=device)
-    total = ctx.sum(sums).tolist()
+    total: list[float] = ctx.sum(sums).tolist()
     n = max(total[-1], 1.0)
     out_terms = {"val/loss": total[0] / n}
     out_terms |= {f"val/{name}": total[1 + i] / n for i, name in enumerate(names)}
-    l1, l2, steps = total[-4], total[-3], max(total[-2], 1.0)
+    l1_sum, l2_sum, step_count = total[-4], total[-3], max(total[-2], 1.0)
     out_terms |= {
-        "val/plan_l1_m": l1 / (2.0 * steps),
-        "val/plan_l2_m": l2 / steps,
+        "val/plan_l1_m": l1_sum / (2.0 * step_count),
+        "val/plan_l2_m": l2_sum / step_count,
         "val/samples": total[-1],
     }
     return out_terms
