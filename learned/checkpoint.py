@@ -21,14 +21,19 @@ A checkpoint is one `torch.save` file (written to a temporary sibling and rename
                               in an exported file, "command": how it was trained; optional:
                               files written before it read unchanged)
 
-A run directory holds `checkpoints/step_XXXXXXXX.pt` and `checkpoints/latest` (the newest
-file's name, replaced after the file is complete).
+A run directory holds `checkpoints/step_XXXXXXXX.pt`, beside each its sha256
+(`step_XXXXXXXX.pt.sha256`, `learned.checkpoint_checksum`), and `checkpoints/latest`: the name
+of the newest *good* checkpoint. A new file becomes `latest` only after its bytes on disk were
+verified against the checksum, its weights are finite and its validation values (if any) are
+finite; only then are older files pruned, so a bad newest file never costs the good ones.
+Loading verifies the checksum: a mismatch is a `CorruptCheckpointError` naming the file.
 """
 
 from __future__ import annotations
 
 import io
 import logging
+import math
 import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -39,6 +44,7 @@ import torch
 from torch import nn
 
 import ppad_opt
+from learned.checkpoint_checksum import checksum_path, checksum_problem, write_checksum
 from learned.train_config import TrainConfig
 from ppad_opt.atomic import atomic_write_bytes, atomic_write_text
 from ppad_opt.config import ConfigError, config_hash, from_dict, to_dict
@@ -48,10 +54,13 @@ __all__ = [
     "FORMAT_VERSION",
     "Checkpoint",
     "CheckpointError",
+    "CorruptCheckpointError",
+    "SavedCheckpoint",
     "check_config_matches",
     "config_differences",
     "latest_checkpoint",
     "load_checkpoint",
+    "load_intact_checkpoint",
     "load_model_state",
     "save_checkpoint",
 ]
@@ -66,6 +75,21 @@ log = logging.getLogger(__name__)
 
 class CheckpointError(ValueError):
     """A checkpoint that is unreadable, of another format, or does not fit the config/model."""
+
+
+class CorruptCheckpointError(CheckpointError):
+    """A checkpoint whose bytes fail their stored sha256, or that cannot be unpickled."""
+
+
+@dataclass(frozen=True)
+class SavedCheckpoint:
+    """What `save_checkpoint` wrote: path, sha256 (verified on disk), and whether it became
+    `latest` (`promoted`; if not, `reason` says why and `latest` still names the previous one)."""
+
+    path: Path
+    sha256: str
+    promoted: bool
+    reason: str | None = None
 
 
 @dataclass(frozen=True)
@@ -107,17 +131,21 @@ def save_checkpoint(
     nonfinite_steps: int,
     metrics: Mapping[str, Any],
     keep: int | None = None,
-) -> Path:
-    """Write a checkpoint atomically, point `latest` at it, keep the newest `keep` siblings."""
+) -> SavedCheckpoint:
+    """Write a checkpoint and its checksum atomically, verify the file on disk, and, if it is
+    good (finite weights and validation values), point `latest` at it and keep the newest
+    `keep` checkpoints up to it. CorruptCheckpointError if the written file fails its checksum
+    (nothing else is touched then)."""
     norm = getattr(model, "normalisation", None)
     d = cfg.data.data
+    state = {k: v.detach().cpu() for k, v in model.state_dict().items()}
     payload = {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
         "step": step,
         "epoch": epoch,
         "step_in_epoch": step_in_epoch,
-        "model": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+        "model": state,
         "optimizer": optimizer.state_dict(),
         "scheduler": scheduler.state_dict(),
         "rng": list(rng),
@@ -140,11 +168,42 @@ def save_checkpoint(
     buf = io.BytesIO()
     torch.save(payload, buf)
     atomic_write_bytes(path, buf.getvalue())
+    digest = write_checksum(path, buf.getvalue())
+    problem = checksum_problem(path)
+    if problem is not None:
+        raise CorruptCheckpointError(f"checkpoint {path} as written: {problem}")
+    reason = _not_good(state, metrics)
+    if reason is not None:
+        log.warning(
+            "checkpoint %s is kept but not made latest: %s (latest stays %s)",
+            path, reason, _pointer(path.parent) or "unset",
+        )  # fmt: skip
+        return SavedCheckpoint(path, digest, promoted=False, reason=reason)
     atomic_write_text(path.parent / LATEST, path.name + "\n")
     if keep is not None:
-        for old in sorted(path.parent.glob("step_*.pt"))[:-keep]:
+        upto = [p for p in sorted(path.parent.glob("step_*.pt")) if p.name <= path.name]
+        for old in upto[:-keep]:
             old.unlink(missing_ok=True)
-    return path
+            checksum_path(old).unlink(missing_ok=True)
+    return SavedCheckpoint(path, digest, promoted=True)
+
+
+def _not_good(model: Mapping[str, torch.Tensor], metrics: Mapping[str, Any]) -> str | None:
+    """Why a checkpoint may not become `latest` (non-finite validation value or weight)."""
+    bad = [f"{k}={v}" for k, v in metrics.items()
+           if k.startswith("val/") and isinstance(v, float) and not math.isfinite(v)]  # fmt: skip
+    if bad:
+        return "non-finite validation " + ", ".join(sorted(bad))
+    weights = [k for k, v in model.items() if v.is_floating_point() and not v.isfinite().all()]
+    if weights:
+        return f"non-finite weights in {', '.join(weights[:4])}"
+    return None
+
+
+def _pointer(directory: Path) -> str | None:
+    """The file name `latest` in `directory` names, or None."""
+    pointer = directory / LATEST
+    return pointer.read_text(encoding="utf-8").strip() if pointer.is_file() else None
 
 
 def latest_checkpoint(path: str | Path) -> Path | None:
@@ -174,10 +233,16 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     file = latest_checkpoint(path)
     if file is None:
         raise FileNotFoundError(f"no checkpoint at {path}")
+    problem = checksum_problem(file)
+    if problem is not None:
+        raise CorruptCheckpointError(f"checkpoint {file}: {problem}")
+    if not checksum_path(file).is_file():
+        log.warning("checkpoint %s has no %s beside it: not verified", file,
+                    checksum_path(file).name)  # fmt: skip
     try:
         payload = torch.load(file, map_location=map_location, weights_only=True)
     except Exception as exc:  # torch raises several types for corrupt or foreign files
-        raise CheckpointError(f"cannot read checkpoint {file}: {exc}") from exc
+        raise CorruptCheckpointError(f"cannot read checkpoint {file}: {exc}") from exc
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise CheckpointError(f"{file} is not a ppad-opt checkpoint (no format {FORMAT!r})")
     version = payload.get("format_version")
@@ -209,6 +274,35 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
         metrics=payload.get("metrics", {}),
         provenance=payload.get("provenance", {}),
     )
+
+
+def load_intact_checkpoint(
+    run_dir: str | Path, map_location: str | torch.device = "cpu"
+) -> Checkpoint:
+    """The newest checkpoint of a run directory that passes its checksum (for `--resume`).
+
+    A corrupted `latest` is skipped, with a warning naming it, for the newest older intact one;
+    CorruptCheckpointError naming every file when none is intact, FileNotFoundError when the
+    directory holds no checkpoint.
+    """
+    newest = latest_checkpoint(run_dir)
+    if newest is None:
+        raise FileNotFoundError(f"no checkpoint at {run_dir}")
+    problems: list[str] = []
+    older = sorted(newest.parent.glob("step_*.pt"), reverse=True)
+    for file in [newest, *(p for p in older if p.name < newest.name)]:
+        try:
+            ck = load_checkpoint(file, map_location)
+        except CorruptCheckpointError as exc:
+            problems.append(str(exc))
+            continue
+        if problems:
+            log.warning(
+                "%s; resuming from %s (step %d), the newest intact checkpoint",
+                "; ".join(problems), file.name, ck.step,
+            )  # fmt: skip
+        return ck
+    raise CorruptCheckpointError(f"no intact checkpoint in {run_dir}: " + "; ".join(problems))
 
 
 def config_differences(a: Any, b: Any, prefix: str = "") -> list[tuple[str, Any, Any]]:

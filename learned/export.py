@@ -16,7 +16,8 @@ from pathlib import Path
 
 import torch
 
-from learned.checkpoint import latest_checkpoint
+from learned.checkpoint import CorruptCheckpointError, latest_checkpoint
+from learned.checkpoint_checksum import checksum_problem, write_checksum
 from ppad_opt.atomic import atomic_write_bytes
 
 __all__ = ["export_checkpoint"]
@@ -31,6 +32,11 @@ def export_checkpoint(src: str | Path, dst: str | Path, command: str | None = No
     file = latest_checkpoint(src)
     if file is None:
         raise FileNotFoundError(f"no checkpoint at {src}")
+    if Path(dst).resolve() == file.resolve():
+        raise ValueError(f"{dst} is the checkpoint to export: write the slim copy elsewhere")
+    problem = checksum_problem(file)
+    if problem is not None:
+        raise CorruptCheckpointError(f"checkpoint {file}: {problem}")
     payload = torch.load(file, map_location="cpu", weights_only=True)
     provenance = dict(payload.get("provenance") or {})
     if command is None:
@@ -45,4 +51,6 @@ def export_checkpoint(src: str | Path, dst: str | Path, command: str | None = No
     slim = {**payload, "optimizer": {}, "scheduler": {}, "rng": [], "provenance": provenance}
     buf = io.BytesIO()
     torch.save(slim, buf)
-    return atomic_write_bytes(Path(dst), buf.getvalue())
+    out = atomic_write_bytes(Path(dst), buf.getvalue())
+    write_checksum(out, buf.getvalue())  # `out.sha256`, checked wherever it is loaded
+    return out

@@ -1,4 +1,4 @@
-"""`python -m learned.train --config FILE [--resume] [key=value ...]`: the training runner.
+"""`python -m learned.train --config FILE [--resume | --overwrite] [key=value ...]`: the runner.
 
 Also the torchrun entry point: `torchrun --nproc_per_node 2 -m learned.train --config ...`.
 `ppad train` takes the same arguments: `add_train_arguments(parser)` (imports no torch) and
@@ -23,11 +23,16 @@ __all__ = ["add_train_arguments", "main", "run_train"]
 
 
 def add_train_arguments(parser: argparse.ArgumentParser) -> None:
-    """--config, --resume and the key=value overrides of a training run."""
+    """--config, --resume, --overwrite and the key=value overrides of a training run."""
     parser.add_argument("--config", required=True, help="a TrainConfig YAML (configs/train/)")
     parser.add_argument(
-        "--resume", action="store_true", help="continue from the newest checkpoint in output_dir"
-    )
+        "--resume", action="store_true",
+        help="continue from the newest intact checkpoint in output_dir",
+    )  # fmt: skip
+    parser.add_argument(
+        "--overwrite", action="store_true",
+        help="replace an existing output_dir (deleted once the new run has a checkpoint)",
+    )  # fmt: skip
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides")
 
 
@@ -37,14 +42,17 @@ def run_train(args: argparse.Namespace) -> TrainResult:
     from learned.trainer import train
 
     cfg = load_config(args.config, TrainConfig, args.overrides)
-    return train(cfg, resume=args.resume)
+    return train(cfg, resume=args.resume, overwrite=args.overwrite)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Parse `argv`, train, log a one-line summary; 2 on a config or input error."""
+    """Parse `argv`, train, log a one-line summary; 2 on a config or input error, 1 when the
+    run diverged (non-finite losses or validation)."""
     parser = argparse.ArgumentParser(prog="python -m learned.train", description=__doc__)
     add_train_arguments(parser)
     args = parser.parse_intermixed_args(argv)  # --resume may follow the overrides
+    from learned.trainer import TrainingDiverged
+
     main_rank = os.environ.get("RANK", "0") == "0"
     logging.basicConfig(
         level=logging.INFO if main_rank else logging.WARNING,
@@ -52,9 +60,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     try:
         result = run_train(args)
+    except KeyboardInterrupt:  # one line, no traceback; checkpoints are written atomically
+        logging.getLogger("learned.train").error("interrupted")
+        return 130
     except (ConfigError, FileExistsError, FileNotFoundError, ValueError) as exc:
         logging.getLogger("learned.train").error("%s", exc)
         return 2
+    except TrainingDiverged as exc:
+        logging.getLogger("learned.train").error("%s", exc)
+        return 1
     val = " ".join(f"{k}={v:.4f}" for k, v in result.val.items())
     logging.getLogger("learned.train").info(
         "step %d, %.1f s, %.1f samples/s, checkpoint %s %s",

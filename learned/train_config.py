@@ -57,7 +57,9 @@ class DataSection:
     num_workers: DataLoader worker processes; in_memory: keep decoded items after their first
     read (only with num_workers 0; for small caches and models that need no images);
     only_full_future: train on samples whose 6 future steps all exist (VAD trains on all,
-    masking missing steps, which is the default).
+    masking missing steps, which is the default); allow_train_on_val: train even when the
+    train and val caches are the same split of the same dataset or share samples (refused
+    otherwise: the validation numbers would measure memorisation).
     """
 
     train_cache: Path = Path("out/demo/cache/train")
@@ -67,6 +69,7 @@ class DataSection:
     num_workers: int = 0
     in_memory: bool = False
     only_full_future: bool = False
+    allow_train_on_val: bool = False
 
     def __post_init__(self) -> None:
         if self.batch_size < 1:
@@ -123,8 +126,9 @@ class ScheduleConfig:
     min_lr_ratio: float = 1e-3
 
     def __post_init__(self) -> None:
-        if (self.max_steps or 1) < 1 or (self.max_epochs or 1) < 1:
-            raise ValueError("max_steps / max_epochs must be >= 1")
+        for name, value in (("max_steps", self.max_steps), ("max_epochs", self.max_epochs)):
+            if value is not None and value < 1:
+                raise ValueError(f"{name} must be >= 1 or null, got {value}")
         if self.warmup_steps < 0:
             raise ValueError(f"warmup_steps must be >= 0, got {self.warmup_steps}")
         if not 0.0 < self.warmup_ratio <= 1.0 or not 0.0 <= self.min_lr_ratio <= 1.0:

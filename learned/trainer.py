@@ -8,6 +8,12 @@ not finite on any process is skipped on all (counted, warned; the run stops afte
 `max_nonfinite_steps`). The data order is a function of (seed, epoch, rank) only and every
 checkpoint stores the data position and all RNG states, so a resumed run repeats the losses of
 an uninterrupted one. Checkpoints, TensorBoard and `history.jsonl` are written by rank 0.
+
+Faults: `--resume` skips a corrupted newest checkpoint (sha256 mismatch, named in a warning)
+for the newest intact one; a checkpoint with a non-finite validation value or weight is never
+made `latest` (and a run that ends on one raises TrainingDiverged); `DONE.json` is written
+last, only by a run that finished (`learned.run_done`). The train and val caches may not
+leak into each other (`learned.split_leakage`), and `output_dir` follows `learned.run_output`.
 """
 
 from __future__ import annotations
@@ -27,10 +33,11 @@ from torch.nn.parallel import DistributedDataParallel
 from learned.checkpoint import (
     Checkpoint,
     CheckpointError,
+    SavedCheckpoint,
     check_config_matches,
     checkpoint_path,
-    latest_checkpoint,
     load_checkpoint,
+    load_intact_checkpoint,
     load_model_state,
     save_checkpoint,
 )
@@ -39,7 +46,10 @@ from learned.model_api import PlanningModel
 from learned.models import build_model
 from learned.optimizer import freeze_parameters, make_optimizer
 from learned.rng import capture_rng_state, restore_rng_state, seed_everything, stream_seed
+from learned.run_done import clear_run_done, write_run_done
+from learned.run_output import check_run_output, discard_old_run, move_old_run_aside
 from learned.schedule import WarmupCosine, make_scheduler
+from learned.split_leakage import check_train_val_split
 from learned.train_config import RESUME_MUST_MATCH, TrainConfig
 from learned.train_data import TrainData, check_model_inputs
 from learned.train_log import RunLogger
@@ -53,7 +63,8 @@ log = logging.getLogger(__name__)
 
 
 class TrainingDiverged(RuntimeError):
-    """More than `max_nonfinite_steps` optimizer steps had a non-finite loss or gradient."""
+    """More than `max_nonfinite_steps` optimizer steps had a non-finite loss or gradient, or
+    the run ended on a checkpoint with a non-finite validation value or weight."""
 
 
 @dataclass(frozen=True)
@@ -86,17 +97,20 @@ class TrainResult:
     samples_per_s: float = 0.0
 
 
-def train(cfg: TrainConfig, resume: bool = False) -> TrainResult:
-    """Train `cfg.model` (see the module docstring); `resume` continues from the newest
+def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False) -> TrainResult:
+    """Train `cfg.model` (see the module docstring); `resume` continues from the newest intact
     checkpoint in `cfg.output_dir` (FileNotFoundError if there is none). Without `resume`, an
-    output directory that already holds checkpoints is refused (FileExistsError)."""
+    existing output directory is refused (OutputError) unless `overwrite`, which replaces it
+    (the old run is deleted once the new one has a verified checkpoint)."""
+    check_run_output(cfg, resume=resume, overwrite=overwrite)  # before any work
+    check_train_val_split(cfg)
     device = resolve_device(cfg.device, int(os.environ.get("LOCAL_RANK", "0")))
     threads = torch.get_num_threads()
     if cfg.cpu_threads is not None:
         torch.set_num_threads(cfg.cpu_threads)
     ctx = DistContext.from_env(cfg.distributed.backend, device)
     try:
-        return _Trainer(cfg, ctx, device).fit(resume)
+        return _Trainer(cfg, ctx, device).fit(resume, overwrite)
     finally:
         ctx.close()
         torch.set_num_threads(threads)
@@ -127,25 +141,23 @@ class _Trainer:
         self.scheduler = make_scheduler(self.optimizer, s, self.total_steps)
         self.use_autocast = cfg.bf16 and device.type == "cuda"
         self.step = self.epoch = self.step_in_epoch = self.nonfinite = 0
+        self.replaced: Path | None = None  # the old run moved aside by --overwrite
 
     # ------------------------------------------------------------------ setup
 
-    def _start(self, resume: bool) -> None:
+    def _start(self, resume: bool, overwrite: bool) -> None:
         cfg, out = self.cfg, self.cfg.output_dir
-        if out.exists() and not out.is_dir():
-            raise FileExistsError(f"output_dir {out} exists and is not a directory")
-        found = latest_checkpoint(out) if out.exists() else None
-        if resume and found is None:
-            raise FileNotFoundError(f"--resume: no checkpoint in {out}")
-        if not resume and found is not None:
-            raise FileExistsError(
-                f"{out} already holds checkpoints ({found.name}); pass --resume to continue or "
-                f"choose another output_dir"
-            )
         if resume:
-            assert found is not None
-            self._resume(load_checkpoint(found, map_location=self.device))
+            try:
+                ck = load_intact_checkpoint(out, map_location=self.device)
+            except FileNotFoundError:
+                raise FileNotFoundError(f"--resume: no checkpoint in {out}") from None
+            if self.ctx.is_main:
+                clear_run_done(out)
+            self._resume(ck)
             return
+        if overwrite and out.exists() and self.ctx.is_main:
+            self.replaced = move_old_run_aside(out)
         fit = getattr(self.model, "fit_normalisation", None)
         if callable(fit):
             fit(self.data.train)
@@ -241,25 +253,44 @@ class _Trainer:
             skipped,
         )
 
-    def _checkpoint(self, metrics: dict[str, Any]) -> Path:
+    def _checkpoint(self, metrics: dict[str, Any]) -> SavedCheckpoint | None:
+        """Write the checkpoint of this step (rank 0; every rank gets what was saved); the
+        first good one of an --overwrite run deletes the old run."""
         rng = self.ctx.gather_objects(capture_rng_state())
         path = checkpoint_path(self.cfg.output_dir, self.step)
         epoch, in_epoch = self.epoch, self.step_in_epoch
         if in_epoch >= self.steps_per_epoch:
             epoch, in_epoch = epoch + 1, 0
+        saved = None
         if self.ctx.is_main:
-            save_checkpoint(
+            saved = save_checkpoint(
                 path, model=self.model, optimizer=self.optimizer, scheduler=self.scheduler,
                 cfg=self.cfg, step=self.step, epoch=epoch, step_in_epoch=in_epoch, rng=rng,
                 nonfinite_steps=self.nonfinite, metrics=metrics,
                 keep=self.cfg.logging.keep_checkpoints,
             )  # fmt: skip
+            if saved.promoted and self.replaced is not None:
+                discard_old_run(self.replaced)
+                self.replaced = None
+        return self.ctx.broadcast_object(saved)  # every rank learns whether it is good
+
+    def _finish(self, saved: SavedCheckpoint | None) -> Path:
+        """The final checkpoint; raises TrainingDiverged if it is not good, else (rank 0)
+        writes DONE.json, the last file of a finished run."""
+        path = checkpoint_path(self.cfg.output_dir, self.step)
+        if saved is not None and not saved.promoted:
+            raise TrainingDiverged(
+                f"the run ended on checkpoint {saved.path}, which is not made latest: "
+                f"{saved.reason}; no DONE.json written"
+            )
+        if self.ctx.is_main:
+            write_run_done(self.cfg, self.step, path)
         self.ctx.barrier()
         return path
 
-    def fit(self, resume: bool) -> TrainResult:
+    def fit(self, resume: bool, overwrite: bool = False) -> TrainResult:
         cfg, lg = self.cfg, self.cfg.logging
-        self._start(resume)
+        self._start(resume, overwrite)
         net: nn.Module = self.model
         if self.ctx.enabled:
             net = DistributedDataParallel(
@@ -282,7 +313,7 @@ class _Trainer:
         val: dict[str, float] = {}
         last: dict[str, Any] = {}
         start_step, t0 = self.step, time.perf_counter()
-        final: Path | None = None
+        saved: SavedCheckpoint | None = None
         try:
             while self.step < self.total_steps:
                 loader = self.data.train_loader(
@@ -304,13 +335,12 @@ class _Trainer:
                         val = self._validate()
                         logger.scalars(self.step, val, kind="val")
                     if done or (lg.checkpoint_every and self.step % lg.checkpoint_every == 0):
-                        final = self._checkpoint({**last, **val})
+                        saved = self._checkpoint({**last, **val})
                 if self.step_in_epoch >= self.steps_per_epoch:
                     self.epoch, self.step_in_epoch = self.epoch + 1, 0
-            if final is None:  # resumed a finished run: nothing left to do
-                final = checkpoint_path(cfg.output_dir, self.step)
-                if not final.is_file():
-                    final = self._checkpoint({})
+            if saved is None and not checkpoint_path(cfg.output_dir, self.step).is_file():
+                saved = self._checkpoint({})  # resumed a finished run: nothing left to do
+            final = self._finish(saved)
         finally:
             logger.close()
         wall = time.perf_counter() - t0

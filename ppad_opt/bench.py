@@ -8,13 +8,15 @@ network's latency (iterative / one-shot) and training rate, the `paper` network'
 
 Timings are wall-clock on this process with OpenCV limited to one thread, so "one core"
 targets are measured as such; machines are noisy, so compare numbers from one run.
+
+Each benchmark writes its own files under `out` (`bench_outputs`, which `ppad bench` refuses
+to replace without `--overwrite`); the bench preset's cache built there is shared and reused.
 """
 
 import argparse
-import shutil
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Literal
 
 import cv2
 
@@ -27,8 +29,26 @@ WORLD_TARGET_SAMPLES_PER_S = 5.0  # issue: demo-size world, 6 cameras, one core
 CONVERT_TARGET_SAMPLES_PER_S = 50.0  # issue: conversion without decoding images
 
 
+BENCH_OUTPUTS = {  # benchmark -> (files, folders) it writes under --out
+    "data": (("bench_data.json",), ("world", "cache")),
+    "eval": (("bench_eval.json", "cv.jsonl"), ("eval",)),
+    "refine": (("bench_refine.json", "bench_refine_samples.csv"), ()),
+    "model": (("bench_model.json",), ()),
+}
+
+
+def bench_outputs(what: str, out: Path) -> list[tuple[Path, Literal["file", "dir"]]]:
+    """The files and folders benchmark `what` writes under `out` (its scratch world and cache
+    included; not the shared bench cache of `bench_cache`)."""
+    if what not in BENCH_OUTPUTS:
+        raise ValueError(f"unknown benchmark {what!r}: expected one of {sorted(BENCH_OUTPUTS)}")
+    files, folders = BENCH_OUTPUTS[what]
+    return [(out / f, "file") for f in files] + [(out / d, "dir") for d in folders]
+
+
 def bench_data(out: Path, scenes: int) -> dict[str, float]:
-    """World generation and conversion throughput on `scenes` demo-size val scenes."""
+    """World generation and conversion throughput on `scenes` demo-size val scenes (written
+    to out/world and out/cache, replacing them; nothing else under `out` is touched)."""
     from dataclasses import replace
 
     from ppad_opt.data.converter import convert
@@ -38,10 +58,9 @@ def bench_data(out: Path, scenes: int) -> dict[str, float]:
     cv2.setNumThreads(1)
     cfg = replace(DEMO, name="bench-data", num_train_scenes=0, num_val_scenes=scenes)
     dataroot, cache = out / "world", out / "cache"
-    shutil.rmtree(out, ignore_errors=True)
-    world = generate_world(cfg, 0, dataroot, progress=False)
+    world = generate_world(cfg, 0, dataroot, overwrite=True, progress=False)
     t0 = time.perf_counter()
-    stats = convert(dataroot, cfg.version, cache, progress=False)
+    stats = convert(dataroot, cfg.version, cache, progress=False, overwrite=True)
     convert_s = time.perf_counter() - t0
     return {
         "samples": world.samples,

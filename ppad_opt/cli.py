@@ -1,4 +1,9 @@
-"""The `ppad` command: one entry point, one subcommand per job (see README.md)."""
+"""The `ppad` command: one entry point, one subcommand per job (see README.md).
+
+Every command checks its flags, inputs and outputs before it starts (`cli_checks`): an output
+that exists is refused unless `--overwrite` is given, and no command writes over one of its own
+inputs. An error is one line on stderr and exit status 2; Ctrl-C is one line and status 130.
+"""
 
 import argparse
 import sys
@@ -6,6 +11,15 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from ppad_opt.cli_checks import (
+    OVERWRITE_HELP,
+    error_message,
+    input_file,
+    int_at_least,
+    naming_plans,
+    output,
+    refine_csv,
+)
 from ppad_opt.config import ConfigError, apply_overrides, load_config
 from ppad_opt.world.world_config import WorldConfig
 
@@ -20,8 +34,9 @@ def _world_config(args: argparse.Namespace) -> WorldConfig:
 def cmd_world(args: argparse.Namespace) -> int:
     from ppad_opt.world.generate import generate_world
 
+    out = output(args.out, args.overwrite, kind="dir", inputs={"--config": args.config})
     cfg = _world_config(args)
-    stats = generate_world(cfg, args.seed, Path(args.out), overwrite=args.overwrite)
+    stats = generate_world(cfg, args.seed, out, overwrite=args.overwrite)
     print(
         f"wrote {stats.dataroot} ({cfg.version}, {cfg.location}): {stats.scenes} scenes, "
         f"{stats.samples} samples in {stats.simulate_s + stats.export_s:.1f} s "
@@ -41,6 +56,8 @@ def cmd_convert(args: argparse.Namespace) -> int:
     from ppad_opt.data.convert_config import ConvertConfig
     from ppad_opt.data.converter import convert
 
+    inputs = {"--dataroot": args.dataroot, "--config": args.config}
+    output(args.out, args.overwrite, kind="dir", inputs=inputs)
     cfg = load_config(args.config, ConvertConfig) if args.config else ConvertConfig()
     cfg = apply_overrides(cfg, args.overrides)
     stats = convert(
@@ -72,9 +89,14 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
     if (args.planner is None) == (args.checkpoint is None):
         raise ValueError("give exactly one of --planner NAME or --checkpoint CKPT")
+    inputs = {"--data": args.data, "--checkpoint": args.checkpoint,
+              "--refine-config": args.refine_config}  # fmt: skip
+    out = output(args.out, args.overwrite, inputs=inputs)
+    if args.refine:
+        output(refine_csv(out), args.overwrite, inputs=inputs)
     planner = make_planner(name=args.planner, checkpoint=args.checkpoint, device=args.device)
     cache = open_cache(args.data)
-    out = plan(cache, planner, args.out)
+    out = plan(cache, planner, out)
     print(f"wrote {out}")
     if args.refine:
         workers = args.workers
@@ -90,53 +112,69 @@ def _refine_and_report(
     overrides: list[str],
     obstacles: str,
     workers: int,
+    skip_invalid: bool = False,
+    skip_flag: str | None = None,
 ) -> int:
+    """Refine, then print what the written file holds: its statuses as `ppad eval` counts
+    them (`refine_pipeline.RefineRunSummary`), and the samples --skip-invalid dropped."""
     from ppad_opt.refine_pipeline import refine_plans
     from refine.config import RefineConfig
 
     cfg = load_config(config, RefineConfig) if config else RefineConfig()
     cfg = apply_overrides(cfg, overrides)
-    s = refine_plans(cache, plans, out, cfg, obstacles, workers)  # type: ignore[arg-type]
-    statuses = ", ".join(f"{k} {v}" for k, v in sorted(s.status_counts.items()))
+    s = refine_plans(
+        cache, plans, out, cfg, obstacles, workers,  # type: ignore[arg-type]
+        skip_invalid=skip_invalid, skip_flag=skip_flag,
+    )  # fmt: skip
+    statuses = "; ".join(f"{v} {k}" for k, v in s.status_counts.items())
     print(
         f"refined {s.samples} plans in {s.wall_s:.1f} s ({workers} process(es)): "
         f"median {s.median_ms:.2f} ms, p95 {s.p95_ms:.2f} ms per sample; fallback "
-        f"{100 * s.fallback_rate:.1f}%; status: {statuses}"
+        f"{100 * s.fallback_rate:.1f}% ({s.fallbacks}); status: {statuses}"
     )
+    if s.skipped:
+        print(f"skipped {s.skipped} invalid samples (not written): {s.skipped_reasons}")
     print(f"wrote {s.plans_path} and {s.report_path}")
-    return 0
-
-
-def cmd_eval(args: argparse.Namespace) -> int:
-    from ppad_opt.data.cache import open_cache
-    from ppad_opt.eval_report import compare_tables, format_tables
-    from ppad_opt.evaluate import evaluate
-    from ppad_opt.metrics.metrics_config import MetricsConfig
-
-    cfg = load_config(args.config, MetricsConfig) if args.config else MetricsConfig()
-    cfg = apply_overrides(cfg, args.overrides)
-    cache = open_cache(args.data)
-    out = Path(args.out)
-    results = {}
-    for plans in args.plans:
-        target = out if len(args.plans) == 1 else out / Path(plans).stem
-        res = evaluate(cache, plans, target, cfg, skip_invalid=args.skip_invalid)
-        results[Path(plans).stem] = res
-    first = next(iter(results.values()))
-    if first.rank == 0:
-        print(format_tables(first) if len(results) == 1 else compare_tables(results))
-        print(f"results: {out}")
     return 0
 
 
 def cmd_refine(args: argparse.Namespace) -> int:
     from ppad_opt.data.cache import open_cache
 
+    plans = input_file(args.plans, "--plans", "a plans file (JSON Lines)")
+    inputs = {"--plans": plans, "--data": args.data, "--config": args.config,
+              f"{refine_csv(plans)} (the refine report of --plans)": refine_csv(plans)}  # fmt: skip
+    out = output(args.out, args.overwrite, inputs=inputs)
+    output(refine_csv(out), args.overwrite, inputs=inputs)
     cache = open_cache(args.data)
-    return _refine_and_report(
-        cache, Path(args.plans), Path(args.out), args.config, args.overrides, args.obstacles,
-        args.workers,
+    with naming_plans(plans):
+        return _refine_and_report(
+            cache, plans, out, args.config, args.overrides, args.obstacles,
+            args.workers, skip_invalid=args.skip_invalid, skip_flag="--skip-invalid",
+        )  # fmt: skip
+
+
+def cmd_plans_import(args: argparse.Namespace) -> int:
+    from ppad_opt.plans import PlanFlags
+    from ppad_opt.plans_import import default_flags, import_plans
+
+    flags = default_flags(args.format)
+    ego = flags.ego_status_in_bev, flags.ego_status_in_planner
+    if args.ego_status is not None:
+        ego = "bev" in args.ego_status, "planner" in args.ego_status
+    flags = PlanFlags(*ego, command_source=args.command_source or flags.command_source)
+    s = import_plans(
+        args.data, args.in_path, args.out, args.format, planner=args.planner, flags=flags,
+        overwrite=args.overwrite,
     )  # fmt: skip
+    f = s.header.flags
+    print(
+        f"wrote {s.path}: {s.samples} plans of {s.header.producer.planner!r} "
+        f"({s.commands_from_cache} commands from the cache); ego status in BEV "
+        f"{f.ego_status_in_bev}, in planner {f.ego_status_in_planner}, command source "
+        f"{f.command_source} (set with --ego-status / --command-source)"
+    )
+    return 0
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -145,19 +183,19 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return run_demo(Path(args.out), seed=args.seed, overwrite=args.overwrite)
 
 
-def cmd_bench(args: argparse.Namespace) -> int:
-    from ppad_opt.bench import run_bench
-
-    return run_bench(args.what, Path(args.out), args)
-
-
 def cmd_report(args: argparse.Namespace) -> int:
     from ppad_opt.eval_report import format_tables
     from ppad_opt.metrics.metrics_config import MetricsConfig
     from ppad_opt.report import build_report
 
+    plans = input_file(args.plans, "--plans", "a plans file (JSON Lines)")
+    inputs = {"--plans": plans, "--data": args.data, "--config": args.config}
+    out = output(args.out, args.overwrite, kind="dir", inputs=inputs)
     cfg = load_config(args.config, MetricsConfig) if args.config else MetricsConfig()
-    res = build_report(args.data, args.plans, args.out, cfg, worst=args.worst)
+    with naming_plans(plans):
+        res = build_report(
+            args.data, plans, out, cfg, worst=args.worst, skip_invalid=args.skip_invalid
+        )
     print(format_tables(res.evaluation))
     print(f"report: {res.html} (also {res.markdown.name}, {res.samples_csv.name}, "
           f"{len(res.images)} PNGs in {res.out_dir})")  # fmt: skip
@@ -165,9 +203,14 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
+    from learned.checkpoint import latest_checkpoint
     from learned.export import export_checkpoint
 
-    out = export_checkpoint(args.checkpoint, args.out, command=args.command)
+    src = latest_checkpoint(args.checkpoint)
+    if src is None:
+        raise FileNotFoundError(f"--checkpoint: no checkpoint at {args.checkpoint}")
+    out = output(args.out, args.overwrite, inputs={"--checkpoint": src})
+    out = export_checkpoint(src, out, command=args.command)
     print(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB, model and config only)")
     return 0
 
@@ -181,7 +224,7 @@ def build_parser() -> argparse.ArgumentParser:
     src = p.add_mutually_exclusive_group()
     src.add_argument("--preset", default="demo", help="tiny | demo | bench (default: demo)")
     src.add_argument("--config", help="a WorldConfig YAML file instead of a preset")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int_at_least(0), default=0)
     p.add_argument("--overwrite", action="store_true", help="replace an existing dataroot")
     p.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides")
     p.set_defaults(func=cmd_world)
@@ -192,7 +235,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="cache directory to create")
     p.add_argument("--split", choices=["train", "val"], help="default: every scene")
     p.add_argument("--config", help="a ConvertConfig YAML (default: configs/data/convert.yaml)")
-    p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing cache")
     p.add_argument("overrides", nargs="*", metavar="key=value")
     p.set_defaults(func=cmd_convert)
 
@@ -219,17 +262,13 @@ def build_parser() -> argparse.ArgumentParser:
         "(writes ego_plan_refined into --out and <out>.refine.csv)",
     )
     p.add_argument("--refine-config", help="a RefineConfig YAML (default: configs/refine.yaml)")
-    p.add_argument("--workers", type=int, default=1, help="--refine: processes")
+    p.add_argument("--workers", type=int_at_least(1), default=1, help="--refine: processes")
+    p.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     p.set_defaults(func=cmd_plan)
 
-    p = sub.add_parser("eval", help="nuScenes planning metrics, every convention, one table")
-    p.add_argument("--data", required=True, help="the cache the plans were made on")
-    p.add_argument("--plans", required=True, nargs="+", help="one or more plans files")
-    p.add_argument("--out", required=True, help="results directory (metrics.json, CSV)")
-    p.add_argument("--config", help="a MetricsConfig YAML (default: configs/metrics.yaml)")
-    p.add_argument("--skip-invalid", action="store_true", help="drop and count bad samples")
-    p.add_argument("overrides", nargs="*", metavar="key=value")
-    p.set_defaults(func=cmd_eval)
+    from ppad_opt.cli_eval import add_eval_parser
+
+    add_eval_parser(sub)
 
     p = sub.add_parser("refine", help="refine the plans of a plans file with the OSQP layer")
     p.add_argument("--plans", required=True, help="plans file to refine")
@@ -241,14 +280,44 @@ def build_parser() -> argparse.ArgumentParser:
         default="predicted",
         help="the plans' agent forecasts, or ground-truth futures (testing)",
     )
-    p.add_argument("--workers", type=int, default=1, help="processes (2 for large files)")
+    p.add_argument("--workers", type=int_at_least(1), default=1,
+                   help="processes (2 for large files)")  # fmt: skip
+    p.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     p.add_argument("--config", help="a RefineConfig YAML (default: configs/refine.yaml)")
+    p.add_argument(
+        "--skip-invalid", action="store_true", help="drop (do not write) and count bad samples"
+    )
     p.add_argument("overrides", nargs="*", metavar="key=value")
     p.set_defaults(func=cmd_refine)
 
+    p = sub.add_parser("plans", help="plans files of other planners")
+    plans_sub = p.add_subparsers(dest="plans_command", required=True)
+    p = plans_sub.add_parser(
+        "import", help="wrap a foreign plans file in a header for a cache and validate it"
+    )
+    p.add_argument("--data", required=True, help="the cache the plans were made on")
+    p.add_argument("--in", dest="in_path", required=True, help="the foreign plans file")
+    p.add_argument("--out", required=True, help="plans file to write")
+    p.add_argument(
+        "--format",
+        choices=["jsonl", "vad"],
+        default="jsonl",
+        help="jsonl: sample_token, ego_plan (6 x 2, absolute, LiDAR frame), optional command; "
+        "vad: VAD's results_nusc.pkl / .json (plan_results)",
+    )
+    p.add_argument("--planner", help="name in tables (default: vad, or the stem of --in)")
+    p.add_argument(
+        "--ego-status",
+        choices=["none", "bev", "planner", "bev+planner"],
+        help="where the planner used ego status (default: none; vad: bev, as VAD's configs)",
+    )
+    p.add_argument("--command-source", choices=["gt", "predicted", "none"], help="default: gt")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+    p.set_defaults(func=cmd_plans_import)
+
     p = sub.add_parser("demo", help="the end-to-end demo on the embedded demo world")
     p.add_argument("--out", default="out/demo")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int_at_least(0), default=0)
     p.add_argument("--overwrite", action="store_true", help="regenerate everything")
     p.set_defaults(func=cmd_demo)
 
@@ -257,7 +326,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plans", required=True, help="a plans file (raw, or raw + refined)")
     p.add_argument("--out", required=True, help="report folder (CSV, Markdown, HTML, PNGs)")
     p.add_argument("--config", help="a MetricsConfig YAML (default: configs/metrics.yaml)")
-    p.add_argument("--worst", type=int, default=6, help="BEV pictures of the N worst samples")
+    p.add_argument("--worst", type=int_at_least(0), default=6,
+                   help="BEV pictures of the N worst samples")  # fmt: skip
+    p.add_argument("--overwrite", action="store_true", help="replace an existing report folder")
+    p.add_argument("--skip-invalid", action="store_true", help="drop and count bad samples")
     p.set_defaults(func=cmd_report)
 
     from ppad_opt.viz.cli_viz import add_viz_parser  # matplotlib is imported when it runs
@@ -268,23 +340,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint", required=True, help="a checkpoint (.pt) or run directory")
     p.add_argument("--out", required=True, help="the file to write")
     p.add_argument("--command", help="how it was trained (default: the command it recorded)")
+    p.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     p.set_defaults(func=cmd_export)
 
-    p = sub.add_parser("bench", help="benchmarks, printed as ratios against named baselines")
-    p.add_argument("what", choices=["data", "eval", "model", "refine"])
-    p.add_argument("--out", default="out/bench")
-    p.add_argument("--scenes", type=int, default=2, help="data: demo-size scenes to generate")
-    p.add_argument("--data", type=Path, help="eval/refine: a cache (default: bench preset's val)")
-    p.add_argument("--samples", type=int, help="eval: records to score (6019); refine: plans (300)")
-    p.add_argument("--cpu", type=int, help="refine: pin the process to this core")
-    p.add_argument("--nlp-samples", type=int, default=10, help="refine: bicycle NLP on the first N")
-    p.set_defaults(func=cmd_bench)
+    from ppad_opt.cli_bench import add_bench_parser
+
+    add_bench_parser(sub)
     return parser
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the `ppad` console script."""
-    argv = list(sys.argv[1:] if argv is None else argv)
+def _run(argv: list[str]) -> int:
     if argv[:1] == ["train"]:  # its own parser: --resume may follow the key=value overrides
         from learned.train import main as train_main
 
@@ -292,9 +357,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
-    except (ConfigError, FileExistsError, FileNotFoundError, ValueError) as exc:
-        print(f"ppad {args.command}: error: {exc}", file=sys.stderr)
+    except (ConfigError, OSError, ValueError) as exc:  # argv[0]: `export --command` hides it
+        print(f"ppad {argv[0]}: error: {error_message(exc)}", file=sys.stderr)
         return 2
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the `ppad` console script: the command's status; 2 on bad input (one
+    line on stderr), 130 on Ctrl-C (one line; atomic writes leave no partial output)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        return _run(argv)
+    except KeyboardInterrupt:
+        name = f"ppad {argv[0]}" if argv else "ppad"
+        print(f"{name}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

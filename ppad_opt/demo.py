@@ -8,59 +8,110 @@ own forecasts, and write the constraint-violation report (`ppad_opt.report`); tr
 ego-MLP shortcut baseline, plan with it and with the `gt`, `constant-velocity` and
 `go-straight` baselines; print one table of all of them, raw and refined (every convention and
 detector, GT floor, kinematics, collisions with predicted agents, the refiner's statuses),
-and where the report is. The world, caches and the ego-MLP checkpoint are reused when they
-exist (resumable), unless `overwrite`; plans, refinement, evaluation and report are recomputed.
+and where the report is.
+
+Resumable: the world, each cache and the ego-MLP run are reused only when their completion
+marker (`ppad_opt.stage_marker`; the run's own `DONE.json`, `learned.run_done`) records the
+inputs this run would use, unless `overwrite`. A marker is removed before its stage starts and
+written after its output is complete, so an interrupted stage is redone, never reused. Plans,
+refinement, evaluation and report are recomputed every time.
 """
 
-import json
+from __future__ import annotations
+
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ppad_opt.atomic import atomic_write_json
 from ppad_opt.config import config_hash
-from ppad_opt.data.cache import CacheError, open_cache
+from ppad_opt.data.cache import Cache, CacheError, open_cache
 from ppad_opt.data.converter import convert
 from ppad_opt.data.summary import dataset_summary, format_summary
+from ppad_opt.plans import dataset_fingerprint
+from ppad_opt.stage_marker import clear_marker, marker_matches, read_marker, write_marker
+from ppad_opt.world.exporter import PROVENANCE_FILE
 from ppad_opt.world.generate import generate_world
 from ppad_opt.world.presets import DEMO
+from ppad_opt.world.world_config import WorldConfig
+
+if TYPE_CHECKING:
+    from learned.train_config import TrainConfig
 
 
-def _world_is_current(dataroot: Path, seed: int) -> bool:
-    meta = dataroot / "ppad_world.json"
-    if not meta.exists():
+def stage_marker_path(output: Path) -> Path:
+    """The completion marker of a stage whose output is `output`: `NAME.done.json` beside it."""
+    return output.with_name(output.name + ".done.json")
+
+
+def world_key(preset: WorldConfig, seed: int) -> dict[str, Any]:
+    """What a generated world is made from: the preset's config hash and the seed."""
+    return {"stage": "world", "preset_hash": config_hash(preset), "seed": seed}
+
+
+def world_stage(
+    dataroot: Path, preset: WorldConfig, seed: int, overwrite: bool = False, progress: bool = True
+) -> bool:
+    """Generate the world `preset`/`seed` at `dataroot` unless its marker matches (and the
+    dataroot is there); returns whether it was generated."""
+    marker, key = stage_marker_path(dataroot), world_key(preset, seed)
+    if not overwrite and marker_matches(marker, key) and (dataroot / PROVENANCE_FILE).is_file():
+        print(f"world: {dataroot} is up to date (seed {seed})")
         return False
-    info = json.loads(meta.read_text())
-    return bool(f"/{config_hash(DEMO)}/{seed}" in str(info.get("namespace", "")))
+    clear_marker(marker)
+    stats = generate_world(preset, seed, dataroot, overwrite=True, progress=progress)
+    write_marker(marker, key, {"samples": stats.samples, "scenes": stats.scenes})
+    print(f"world: {stats.samples} samples in {stats.scenes} scenes, "
+          f"{stats.samples_per_s:.1f} samples/s -> {dataroot}")  # fmt: skip
+    return True
+
+
+def cache_stage(
+    dataroot: Path,
+    world: dict[str, Any],
+    version: str,
+    split: str | None,
+    cache_dir: Path,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> Cache:
+    """Convert `split` of the world `world` (`world_key`) at `dataroot` into `cache_dir` unless
+    its marker records that world, version and split and the cache still has the digest it
+    was made with; returns the opened cache."""
+    marker = stage_marker_path(cache_dir)
+    key = {"stage": "cache", "world": world, "version": version, "split": split}
+    if not overwrite and marker_matches(marker, key):
+        made = read_marker(marker)
+        try:
+            cache: Cache | None = open_cache(cache_dir)
+        except CacheError:
+            cache = None
+        digest = None if cache is None else dataset_fingerprint(cache.manifest).digest
+        if cache is not None and made is not None and made["info"].get("digest") == digest:
+            return cache
+    clear_marker(marker)
+    convert(dataroot, version, cache_dir, split=split, progress=progress, overwrite=True)
+    cache = open_cache(cache_dir)
+    info = {"digest": dataset_fingerprint(cache.manifest).digest, "samples": len(cache)}
+    write_marker(marker, key, info)
+    return cache
 
 
 def run_demo(out: Path, seed: int = 0, overwrite: bool = False) -> int:
     """Run the demo into `out`; prints the summaries and returns the exit status."""
     dataroot = out / "world"
-    new_world = overwrite or not _world_is_current(dataroot, seed)
-    if new_world:
-        stats = generate_world(DEMO, seed, dataroot, overwrite=True)
-        print(f"world: {stats.samples} samples in {stats.scenes} scenes, "
-              f"{stats.samples_per_s:.1f} samples/s -> {dataroot}")  # fmt: skip
-    else:
-        print(f"world: {dataroot} is up to date (seed {seed})")
+    world_stage(dataroot, DEMO, seed, overwrite)
     summaries = {}
     for split in ("train", "val"):
         cache_dir = out / "cache" / split
-        try:
-            cache = open_cache(cache_dir)
-            fresh = new_world
-        except CacheError:
-            fresh = True
-        if fresh:
-            convert(dataroot, DEMO.version, cache_dir, split=split, overwrite=True)
-            cache = open_cache(cache_dir)
+        cache = cache_stage(dataroot, world_key(DEMO, seed), DEMO.version, split, cache_dir,
+                            overwrite)  # fmt: skip
         summary = dataset_summary(cache)
         summaries[split] = asdict(summary) | {"turn_fraction": summary.turn_fraction}
         print(format_summary(summary, title=f"demo {split} ({cache_dir})"))
     atomic_write_json(out / "summary.json", summaries, indent=2)
     print(f"summary written to {out / 'summary.json'}")
-    _baselines(out, retrain=new_world or overwrite)
+    _baselines(out, overwrite)
     return 0
 
 
@@ -69,33 +120,45 @@ EGO_MLP_CONFIG = REPO / "configs" / "train" / "ego_mlp.yaml"
 SHIPPED_CHECKPOINT = REPO / "checkpoints" / "ppad_tiny_demo.pt"
 
 
-def _baselines(out: Path, retrain: bool) -> None:
-    """Train the ego-MLP (if needed), plan val with every baseline, evaluate side by side."""
-    import shutil
-
+def ego_mlp_config(out: Path) -> TrainConfig:
+    """`configs/train/ego_mlp.yaml` on the demo caches in `out`, writing to `out/ego_mlp`."""
     from learned.train_config import TrainConfig
+    from ppad_opt.config import load_config
+
+    return load_config(EGO_MLP_CONFIG, TrainConfig, [
+        f"data.train_cache={out / 'cache' / 'train'}", f"data.val_cache={out / 'cache' / 'val'}",
+        f"output_dir={out / 'ego_mlp'}",
+    ])  # fmt: skip
+
+
+def ego_mlp_stage(cfg: TrainConfig, overwrite: bool = False) -> Path:
+    """Train the run `cfg` unless its `DONE.json` records this config and these caches (an
+    interrupted or different run is replaced); returns its final checkpoint file."""
+    from learned.run_done import finished_checkpoint
     from learned.trainer import train
-    from ppad_opt.config import apply_overrides, load_config
+
+    done = None if overwrite else finished_checkpoint(cfg)
+    if done is not None:
+        print(f"ego-mlp: {cfg.output_dir} is up to date ({done.name})")
+        return done
+    result = train(cfg, overwrite=cfg.output_dir.exists())
+    print(f"ego-mlp: trained {result.step} steps in {result.wall_s:.1f} s -> {cfg.output_dir}")
+    return result.checkpoint
+
+
+def _baselines(out: Path, overwrite: bool) -> None:
+    """Train the ego-MLP (if needed), plan val with every baseline, evaluate side by side."""
     from ppad_opt.eval_report import compare_tables
     from ppad_opt.evaluate import evaluate
     from ppad_opt.metrics.metrics_config import MetricsConfig
     from ppad_opt.pipeline import plan
     from ppad_opt.planners import BASELINES, make_planner
 
-    run_dir = out / "ego_mlp"
-    if retrain or not (run_dir / "checkpoints" / "latest").exists():
-        shutil.rmtree(run_dir, ignore_errors=True)
-        cfg = apply_overrides(
-            load_config(EGO_MLP_CONFIG, TrainConfig),
-            [f"data.train_cache={out / 'cache' / 'train'}",
-             f"data.val_cache={out / 'cache' / 'val'}", f"output_dir={run_dir}"],
-        )  # fmt: skip
-        result = train(cfg)
-        print(f"ego-mlp: trained {result.step} steps in {result.wall_s:.1f} s -> {run_dir}")
+    ego_mlp = ego_mlp_stage(ego_mlp_config(out), overwrite)
     val = open_cache(out / "cache" / "val")
     results = {"ppad": _ppad(out, val)}
     planners = {name: make_planner(name=name) for name in BASELINES}
-    planners["ego-mlp"] = make_planner(checkpoint=run_dir)
+    planners["ego-mlp"] = make_planner(checkpoint=ego_mlp)
     for name, planner in planners.items():
         plans = plan(val, planner, out / "plans" / f"{name}.jsonl", progress=False)
         results[name] = evaluate(val, plans, out / "eval" / name, MetricsConfig(), progress=False)

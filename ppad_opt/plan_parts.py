@@ -24,6 +24,7 @@ __all__ = [
     "RefinedKnots",
     "array_value",
     "jsonable",
+    "non_number",
     "parse_part",
 ]
 
@@ -132,14 +133,48 @@ def jsonable(arr: np.ndarray) -> Any:
     return obj.tolist()
 
 
+def _is_number(leaf: Any) -> bool:
+    """A JSON number (an int or a float; a bool or a string is not one)."""
+    return isinstance(leaf, int | float | np.integer | np.floating) and not isinstance(
+        leaf, bool | np.bool_
+    )
+
+
+def non_number(value: Any) -> str | None:
+    """The first leaf of the nested lists `value` that is neither a number nor None, said with
+    its index (`"'1.0' at index [0, 1] is a str, not a number"`), or None when there is none."""
+    stack: list[tuple[Any, tuple[int, ...]]] = [(value, ())]
+    while stack:
+        item, at = stack.pop()
+        if isinstance(item, list | tuple):
+            stack += [(x, (*at, i)) for i, x in reversed(list(enumerate(item)))]
+        elif item is not None and not _is_number(item):
+            return f"{item!r} at index {list(at)} is a {type(item).__name__}, not a number"
+    return None
+
+
+def _holder(value: Any) -> np.ndarray:
+    holder = np.empty((), dtype=object)
+    holder[()] = value
+    return holder
+
+
 def array_value(value: Any, dtype: type = np.float64) -> np.ndarray:
-    """`value` as a numeric array (None -> NaN); anything else as a 0-d object array."""
+    """`value` as a numeric array (None -> NaN); anything else (a string or a bool where a
+    number belongs, ragged lists) as a 0-d object array holding it, which validation reports:
+    a string "1.0" is never read as the number 1.0."""
     try:
-        return np.asarray(value, dtype=dtype)
+        probe = np.asarray(value)
+        if probe.dtype.kind in "iuf":
+            to_int = np.issubdtype(dtype, np.integer) and probe.dtype.kind == "f"
+            if to_int and not np.array_equal(probe, np.round(probe)):
+                return probe  # a label 1.5 stays 1.5, for validation to name
+            return probe.astype(dtype, copy=False)
+        if probe.dtype.kind == "O" and non_number(value) is None:  # numbers and None (NaN)
+            return np.asarray(value, dtype=dtype)
     except (ValueError, TypeError):
-        holder = np.empty((), dtype=object)
-        holder[()] = value
-        return holder
+        pass
+    return _holder(value)
 
 
 # trailing shape of each array field when it has no rows ([] in JSON reads as shape (0,))

@@ -21,15 +21,14 @@ files written before them read unchanged and readers that ignore them lose nothi
 `FORMAT_VERSION` only when a field changes meaning. Arrays with no rows (a sample without
 agents or map elements) are written as `[]` and read back as (0, ...) arrays.
 
-Reading never judges the content: a field that is not a numeric array is kept as a 0-d object
-array and reported by `ppad_opt.plans_validation.validate_plans`, which compares the records
-with a cache.
+Reading never judges the content: a field that is not a numeric array (a string "1.0" where a
+number belongs included: it is never converted) is kept as a 0-d object array and reported by
+`ppad_opt.plans_validation.validate_plans`, which compares the records with a cache.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -40,6 +39,7 @@ import numpy as np
 
 import ppad_opt
 from ppad_opt.atomic import atomic_write_text
+from ppad_opt.data.cache import content_digest
 from ppad_opt.plan_parts import (
     AgentForecasts,
     MapVectors,
@@ -169,12 +169,11 @@ class PlansHeader:
 
 def dataset_fingerprint(manifest: dict[str, Any]) -> DatasetFingerprint:
     """Fingerprint of a cache from its manifest (`Cache.manifest`)."""
-    table = json.dumps(manifest["sha256"], sort_keys=True, separators=(",", ":"))
     return DatasetFingerprint(
         version=str(manifest["version"]),
         split=manifest.get("split"),
         samples=int(manifest["counts"]["samples"]),
-        digest=hashlib.sha256(table.encode("utf-8")).hexdigest()[:16],
+        digest=content_digest(manifest),
     )
 
 
@@ -187,7 +186,8 @@ class PlanRecord:
 
     ego_plan: (T, 2) [m] the plan for `command`; ego_plans_per_command: optional (3, T, 2),
     indexed by `Command`; ego_plan_refined: optional (T, 2) after refinement, with
-    refine_status (the refiner's status string) and, for accepted solutions, refined_knots
+    refine_status (the refiner's status string, `ppad_opt.refine_status`; required with a
+    refined plan) and, for accepted solutions, refined_knots
     (`RefinedKnots`, the trajectory the refiner checked); agent_forecasts, map_vectors:
     optional, the producer's perception (`AgentForecasts`, `MapVectors`).
     """

@@ -2,11 +2,14 @@
 
 Checked: the dataset fingerprint (always fatal), missing samples, unknown and duplicate tokens,
 array shapes (T from the cache's `ConvertConfig.future_steps`; agent forecasts and map vectors
-consistent among their fields, labels within their enums, scores in [0, 1]), NaN/inf, the
-command (under `command_source: gt` it must be the cache's GT command) and refined plans
-present either in all records or in none. Every problem names the sample token and the
-field; with `skip_invalid` the bad samples are dropped and counted, so metrics never silently
-average over garbage.
+consistent among their fields, labels within their enums, scores in [0, 1]), numbers (a string
+"1.0" is not one), NaN/inf, the plausibility bounds of `ppad_opt.plans_bounds` (positions
+within 1 km of the ego, ego plan steps under 100 m/s, forecast boxes of positive size), the
+command (under `command_source: gt` it must be the cache's GT command), refined plans present
+either in all records or in none, each with a `refine_status` of the refiner's
+(`ppad_opt.refine_status`). Every problem names the sample token and the field; with
+`skip_invalid` the bad samples are dropped and counted, so metrics never silently average over
+garbage.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ppad_opt.plan_parts import non_number
 from ppad_opt.plans import (
     PLAN_STEP_S,
     AgentForecasts,
@@ -29,6 +33,8 @@ from ppad_opt.plans import (
     RefinedKnots,
     dataset_fingerprint,
 )
+from ppad_opt.plans_bounds import box_size_problems, position_problems, step_speed_problems
+from ppad_opt.refine_status import status_problem
 from ppad_opt.types import Command, DetectionClass, MapClass
 
 if TYPE_CHECKING:
@@ -60,6 +66,9 @@ class ValidationReport:
 def _array_problems(token: str, name: str, value: Any, shape: tuple[int, ...]) -> list[Problem]:
     arr = np.asarray(value)
     if arr.dtype == object or arr.dtype.kind not in "iuf":
+        what = non_number(arr.item()) if arr.dtype == object and arr.ndim == 0 else None
+        if what:  # a string (or a bool) where a number belongs: never converted
+            return [Problem(token, name, f"not a numeric array: {what}", "not_number")]
         return [Problem(token, name, "not a numeric array", "shape")]
     # no rows (a sample without agents or map elements): the trailing sizes are not stored
     empty = arr.size == 0 and shape[0] == 0 and arr.ndim == len(shape)
@@ -116,6 +125,17 @@ def _group_problems(
     return out
 
 
+def _plan_problems(token: str, name: str, value: Any, shape: tuple[int, ...]) -> list[Problem]:
+    """An ego plan (..., T, 2) [m] at 0.5 s: shape, finiteness, then the plausibility bounds."""
+    found = _array_problems(token, name, value, shape)
+    if found:
+        return found
+    xy = np.asarray(value, dtype=np.float64)
+    return position_problems(token, name, xy) or step_speed_problems(
+        token, name, xy, PLAN_STEP_S, from_origin=True
+    )
+
+
 def _forecast_problems(token: str, f: AgentForecasts, steps: int) -> list[Problem]:
     a = np.asarray(f.modes_xy).shape[0] if np.asarray(f.modes_xy).ndim == 4 else 0
     m = np.asarray(f.modes_xy).shape[1] if a else 0
@@ -124,7 +144,16 @@ def _forecast_problems(token: str, f: AgentForecasts, steps: int) -> list[Proble
         "modes_xy": (a, m, steps, 2), "scores": (a, m), "velocity_mps": (a, 2),
         "detection_score": (a,),
     }  # fmt: skip
-    return _group_problems(token, "agent_forecasts", f, want, DetectionClass, ("detection_score",))
+    g = "agent_forecasts"
+    out = _group_problems(token, g, f, want, DetectionClass, ("detection_score",))
+    failed = {p.field for p in out}
+    if f"{g}.center_m" not in failed:
+        out += position_problems(token, f"{g}.center_m", np.asarray(f.center_m)[..., :2])
+    if f"{g}.modes_xy" not in failed:
+        out += position_problems(token, f"{g}.modes_xy", f.modes_xy)
+    if f"{g}.size_wlh_m" not in failed:
+        out += box_size_problems(token, f"{g}.size_wlh_m", f.size_wlh_m)
+    return out
 
 
 def _map_problems(token: str, v: MapVectors) -> list[Problem]:
@@ -139,6 +168,8 @@ def _map_problems(token: str, v: MapVectors) -> list[Problem]:
         out.append(
             Problem(token, "map_vectors.points_m", f"{p} point(s) per element, need 2", "shape")
         )
+    if not any(q.field == "map_vectors.points_m" for q in out):
+        out += position_problems(token, "map_vectors.points_m", points)
     return out
 
 
@@ -152,25 +183,32 @@ def _knot_problems(token: str, k: RefinedKnots, steps: int) -> list[Problem]:
         token, "refined_knots", k,
         {"xy": (n, 2), "velocity_mps": (n, 2), "accel_mps2": (n, 2)}, MapClass, (),
     )  # fmt: skip
+    if not any(q.field == "refined_knots.xy" for q in out):
+        xy = np.asarray(k.xy, dtype=np.float64)
+        out += position_problems(token, "refined_knots.xy", xy) or step_speed_problems(
+            token, "refined_knots.xy", xy, dt, from_origin=False
+        )
     return out
 
 
 def record_problems(
     record: PlanRecord, steps: int, cache_command: Command | None, refined_expected: bool
 ) -> list[Problem]:
-    """Everything wrong with one record: shapes (T = `steps`), non-finite values, labels and
-    scores of the agent forecasts and map vectors, a command other than `cache_command` (when
-    given: the plans claim the GT command), a refined plan missing where other records have
-    one."""
+    """Everything wrong with one record: shapes (T = `steps`), non-numbers, non-finite values,
+    the plausibility bounds (`ppad_opt.plans_bounds`), labels and scores of the agent
+    forecasts and map vectors, a command other than `cache_command` (when given: the plans
+    claim the GT command), a refined plan missing where other records have one, a
+    `refine_status` that is not the refiner's, a refined plan without one."""
     t = record.sample_token
-    out = _array_problems(t, "ego_plan", record.ego_plan, (steps, 2))
+    out = _plan_problems(t, "ego_plan", record.ego_plan, (steps, 2))
     if record.ego_plans_per_command is not None:
         shape = (len(Command), steps, 2)
-        out += _array_problems(t, "ego_plans_per_command", record.ego_plans_per_command, shape)
+        out += _plan_problems(t, "ego_plans_per_command", record.ego_plans_per_command, shape)
     if record.ego_plan_refined is not None:
-        out += _array_problems(t, "ego_plan_refined", record.ego_plan_refined, (steps, 2))
+        out += _plan_problems(t, "ego_plan_refined", record.ego_plan_refined, (steps, 2))
     elif refined_expected:
         out.append(Problem(t, "ego_plan_refined", "missing (other records have one)", "missing"))
+    out += _status_problems(t, record)
     if record.refined_knots is not None:
         if record.ego_plan_refined is None:
             out.append(Problem(t, "refined_knots", "without ego_plan_refined", "missing"))
@@ -185,9 +223,20 @@ def record_problems(
     return out
 
 
-def _summary(problems: Sequence[Problem], examples: int = 6) -> str:
+def _status_problems(token: str, record: PlanRecord) -> list[Problem]:
+    """A `refine_status` the refiner does not write, or a refined plan without one."""
+    status = record.refine_status
+    if status is None:
+        return [Problem(token, "refine_status", "missing (ego_plan_refined needs one)",
+                        "missing")] if record.ego_plan_refined is not None else []  # fmt: skip
+    why = status_problem(status)
+    return [] if why is None else [Problem(token, "refine_status", why, "status")]
+
+
+def _summary(problems: Sequence[Problem], skip_flag: str | None, examples: int = 6) -> str:
     """Counts per "field: kind" and the first problem of each kind (then more, up to
-    `examples` in all), so a message about one bad sample is not drowned by another kind."""
+    `examples` in all), so a message about one bad sample is not drowned by another kind;
+    then how to drop them, when the command has a `skip_flag`."""
     counts: dict[str, int] = {}
     first: dict[str, Problem] = {}
     for p in problems:
@@ -198,22 +247,27 @@ def _summary(problems: Sequence[Problem], examples: int = 6) -> str:
     shown += [p for p in problems if p not in shown][: max(examples - len(shown), 0)]
     kinds = ", ".join(f"{k} x{n}" for k, n in counts.items())
     more = f" (and {len(problems) - len(shown)} more)" if len(problems) > len(shown) else ""
+    hint = f"; pass {skip_flag} to drop and count those samples" if skip_flag else ""
     return (
         f"{len(problems)} problems in the plans ({kinds}): "
-        f"{'; '.join(str(p) for p in shown)}{more}; pass --skip-invalid to drop and count "
-        f"those samples"
+        f"{'; '.join(str(p) for p in shown)}{more}{hint}"
     )
 
 
 def validate_plans(
-    header: PlansHeader, records: Sequence[PlanRecord], cache: Cache, skip_invalid: bool = False
+    header: PlansHeader,
+    records: Sequence[PlanRecord],
+    cache: Cache,
+    skip_invalid: bool = False,
+    skip_flag: str | None = "--skip-invalid",
 ) -> ValidationReport:
     """Check plans against `cache`: one valid record per cache sample, from this dataset.
 
     Always raises PlansError for a fingerprint of another dataset. For missing samples,
-    unknown or duplicate tokens, wrong shapes, NaN/inf, or a non-GT command under
-    `command_source: gt`, raises PlansError naming the sample tokens and fields, unless
-    `skip_invalid`: then those samples are dropped and counted in the report.
+    unknown or duplicate tokens, any problem of `record_problems`, raises PlansError naming
+    the sample tokens and fields (and suggesting `skip_flag`, the calling command's flag for
+    `skip_invalid`; None: no suggestion), unless `skip_invalid`: then those samples are
+    dropped and counted in the report.
     """
     mine = dataset_fingerprint(cache.manifest)
     if header.dataset != mine:
@@ -257,7 +311,7 @@ def validate_plans(
             problems.append(p)
             first_problem[i] = p
     if problems and not skip_invalid:
-        raise PlansError(_summary(problems), problems)
+        raise PlansError(_summary(problems, skip_flag), problems)
     reasons: dict[str, int] = {}
     for p in first_problem.values():
         key = f"{p.field}: {p.kind}"

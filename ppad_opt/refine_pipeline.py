@@ -6,7 +6,8 @@ into the plans file as `ego_plan_refined` + `refine_status` (+ `refined_knots`, 
 trajectory at the knots with its states), and every number of the solve
 into a per-sample CSV next to it. Obstacles are the plans file's own agent forecasts
 (`predicted`, what a planner would see) or the ground-truth agent futures (`gt`, for
-testing); road boundaries come from the cache's map vectors.
+testing); road boundaries come from the cache's map vectors. With `skip_invalid` the samples
+that fail `validate_plans` are dropped (not written) and counted, as `ppad eval` does.
 """
 
 import csv
@@ -15,7 +16,7 @@ import itertools
 import time
 from collections import Counter
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
 
@@ -24,8 +25,10 @@ from tqdm import tqdm
 
 from ppad_opt.atomic import atomic_write_text
 from ppad_opt.data.cache import Cache
-from ppad_opt.plans import PlanRecord, RefinedKnots, read_plans, write_plans
+from ppad_opt.metrics.refine_effect import status_kind
+from ppad_opt.plans import PlanRecord, PlansError, RefinedKnots, read_plans, write_plans
 from ppad_opt.plans_validation import validate_plans
+from ppad_opt.refine_status import FALLBACK_PREFIX
 from ppad_opt.types import MapClass, SampleRecord
 from refine.config import RefineConfig
 from refine.factory import make_refiner
@@ -37,7 +40,9 @@ Obstacles = Literal["predicted", "gt"]
 
 @dataclass(frozen=True)
 class RefineRunSummary:
-    """What `refine_plans` did: sample count, status counts, fallback rate, per-sample times."""
+    """What `refine_plans` did: samples refined, their statuses as the plans file holds them
+    (`status_kind` of each `refine_status`, the keys `ppad eval` counts), fallbacks, per-sample
+    times, and the samples `skip_invalid` dropped (skipped, "field: kind" -> count)."""
 
     samples: int
     status_counts: dict[str, int]
@@ -47,6 +52,8 @@ class RefineRunSummary:
     wall_s: float
     plans_path: Path
     report_path: Path
+    skipped: int = 0
+    skipped_reasons: dict[str, int] = field(default_factory=dict)
 
     @property
     def fallback_rate(self) -> float:
@@ -164,8 +171,8 @@ def _report_row(token: str, r: RefineResult, plan: np.ndarray) -> dict[str, obje
 
 
 def _status(r: RefineResult) -> str:
-    """The plans file's `refine_status`: OSQP's status, or `fallback: <reason>`."""
-    return r.status if r.found else f"fallback: {r.fallback_reason}"
+    """The plans file's `refine_status`: the accepted status, or `fallback: <reason>`."""
+    return r.status if r.found else f"{FALLBACK_PREFIX}{r.fallback_reason}"
 
 
 def _knots(r: RefineResult) -> RefinedKnots | None:
@@ -183,6 +190,14 @@ def _refine_chunk(args: tuple[list[RefineInput], RefineConfig]) -> list[RefineRe
     return [replace(refiner.refine(inp), problem=None) for inp in inputs]
 
 
+def _ignore_interrupts() -> None:
+    """Pool worker initializer: Ctrl-C is the parent's to handle (it terminates the pool), so
+    the workers print no traceback of their own."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def refine_all(
     inputs: Sequence[RefineInput], cfg: RefineConfig, workers: int = 1, progress: bool = True
 ) -> list[RefineResult]:
@@ -196,7 +211,7 @@ def refine_all(
 
     bounds = np.linspace(0, len(inputs), workers + 1).astype(int)
     chunks = [(list(inputs[a:b]), cfg) for a, b in itertools.pairwise(bounds)]
-    with mp.get_context("spawn").Pool(workers) as pool:
+    with mp.get_context("spawn").Pool(workers, initializer=_ignore_interrupts) as pool:
         parts = pool.map(_refine_chunk, chunks)
     return [r for part in parts for r in part]
 
@@ -209,14 +224,27 @@ def refine_plans(
     obstacles: Obstacles = "predicted",
     workers: int = 1,
     progress: bool = True,
+    skip_invalid: bool = False,
+    skip_flag: str | None = None,
 ) -> RefineRunSummary:
     """Refine every plan of `plans_in` (validated against `cache`) and write `out` (the same
-    plans with `ego_plan_refined` and `refine_status`) plus `<out>.refine.csv`."""
+    plans with `ego_plan_refined` and `refine_status`) plus `<out>.refine.csv`.
+
+    Raises PlansError for plans that do not fit the cache (the message suggests `skip_flag`
+    when the caller has one); with `skip_invalid` the bad samples are left out of `out` and
+    counted in the summary instead."""
     header, records = read_plans(plans_in)
-    validate_plans(header, records, cache)
-    by_token = {r.sample_token: r for r in records}
-    tokens = list(cache.tokens)
-    inputs = [refine_input(cache.record(i), by_token[t], obstacles) for i, t in enumerate(tokens)]
+    valid = validate_plans(header, records, cache, skip_invalid=skip_invalid, skip_flag=skip_flag)
+    if not valid.indices:
+        raise PlansError(
+            f"{plans_in}: no valid plans to refine ({valid.skipped} samples skipped: "
+            f"{valid.skipped_reasons})",
+            valid.problems,
+        )
+    by_token = {r.sample_token: r for r in valid.records}
+    tokens = [cache.tokens[i] for i in valid.indices]
+    inputs = [refine_input(cache.record(i), by_token[t], obstacles)
+              for i, t in zip(valid.indices, tokens, strict=True)]  # fmt: skip
     t0 = time.perf_counter()
     results = refine_all(inputs, replace(cfg, fcl_report=True), workers, progress)
     wall = time.perf_counter() - t0
@@ -237,11 +265,13 @@ def refine_plans(
     ms = np.array([1e3 * r.total_time_s for r in results]) if results else np.zeros(1)
     return RefineRunSummary(
         samples=len(results),
-        status_counts=dict(Counter(r.status for r in results)),
+        status_counts=dict(sorted(Counter(status_kind(_status(r)) for r in results).items())),
         fallbacks=sum(not r.found for r in results),
         median_ms=float(np.median(ms)),
         p95_ms=float(np.percentile(ms, 95)),
         wall_s=wall,
         plans_path=out,
         report_path=report,
+        skipped=valid.skipped,
+        skipped_reasons=valid.skipped_reasons,
     )

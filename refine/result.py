@@ -1,7 +1,8 @@
 """`RefineResult` (what `Refiner.refine` returns) and `ViolationReport` (before/after checks).
 
 Planning frame (LiDAR_TOP at t0: x right, y forward) [m]; K knots every 0.1 s from t = 0
-(K = 31), T waypoints every 0.5 s from t = 0.5 s (T = 6).
+(K = 31), T waypoints every 0.5 s from t = 0.5 s (T = 6). The status names and what each
+means: `ppad_opt/refine_status.py` (re-exported here).
 """
 
 from __future__ import annotations
@@ -12,22 +13,28 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ppad_opt.kinematics import KinematicReport
+from ppad_opt.refine_status import (
+    ACCEPTED_STATUSES,
+    STATUS_COLLISION_NOT_AVOIDED,
+    STATUS_INVALID_INPUT,
+    STATUS_SOLVED,
+    STATUS_SOLVED_INACCURATE,
+)
 
 if TYPE_CHECKING:
     from refine.problem import RefineProblem
 
 __all__ = [
+    "ACCEPTED_STATUSES",
+    "STATUS_COLLISION_NOT_AVOIDED",
     "STATUS_INVALID_INPUT",
     "STATUS_SOLVED",
     "STATUS_SOLVED_INACCURATE",
     "ExactCollisions",
     "RefineResult",
     "ViolationReport",
+    "accepted_status",
 ]
-
-STATUS_SOLVED = "solved"  # OSQP's status string for status_val 1
-STATUS_SOLVED_INACCURATE = "solved inaccurate"  # OSQP's status_val 2
-STATUS_INVALID_INPUT = "invalid_input"  # ours: non-finite plan / ego state, nothing was solved
 
 
 @dataclass(frozen=True)
@@ -83,6 +90,13 @@ class ViolationReport:
         return kin or self.collision_knots > 0 or self.boundary_knots > 0
 
 
+def accepted_status(status: str, after: ViolationReport) -> str:
+    """The status of an accepted answer: the solver's `status`, or
+    `STATUS_COLLISION_NOT_AVOIDED` when its knots still overlap a considered predicted agent
+    box (`after.collision_knots`), so no accepted collision reads as a clean "solved"."""
+    return STATUS_COLLISION_NOT_AVOIDED if after.collides else status
+
+
 @dataclass(frozen=True)
 class RefineResult:
     """The outcome of refining one plan.
@@ -93,14 +107,17 @@ class RefineResult:
     velocity_mps: (K, 2) [m/s]; accel_mps2: (K, 2) [m/s^2] at the knots (same rule).
     plan_xy: (T, 2) [m] the 0.5 s resampling (xy at k = 5, 10, ..., 30); on fallback the input
         plan unchanged.
-    found: True iff the QP answer was accepted (status "solved", or "solved inaccurate" that
-        passed the post-check); False = fallback to the input plan.
-    status: OSQP's status string of the last pass (`osqp` `info.status`, e.g. "solved",
-        "primal infeasible"), or `STATUS_INVALID_INPUT`.
+    found: True iff the QP answer was accepted (status "solved", "solved inaccurate" that
+        passed the post-check, or "collision not avoided"); False = fallback to the input plan.
+    status: accepted: the accepted pass's status ("solved", "solved inaccurate"; the nlp
+        backend: ipopt's), or `STATUS_COLLISION_NOT_AVOIDED` when the answer still overlaps a
+        predicted agent at some knot (`accepted_status`); fallback: OSQP's status of the last
+        pass (`osqp` `info.status`, e.g. "primal infeasible", or "solved" when the kinematic
+        re-check failed), or `STATUS_INVALID_INPUT`.
     fallback_reason: why the input plan was returned (None when found).
     scp_passes: QP solves done; iterations: OSQP iterations summed over them;
     pass_statuses: OSQP's status of each pass (the last one may be a rejected re-linearisation
-        while an earlier pass was accepted: `status` is the accepted pass's).
+        while an earlier pass was accepted: `status` comes from the accepted pass).
     build_time_s / solve_time_s: [s] perf_counter time building matrices / in OSQP (update +
         solve) summed over passes.
     objective: the accepted QP's full cost 0.5 z'Pz + q'z + const (>= 0; NaN on fallback).

@@ -23,7 +23,10 @@ Per sample (REFINE.md, research §2.6):
    layer's contract: an accepted plan is kinematically feasible; `kinematic_fallback` false
    returns it anyway, flagged in `violations_after`); otherwise, or when pass 1 is
    not accepted, the learned plan comes back unchanged (`found=False`) with OSQP's status and
-   the reason.
+   the reason;
+7. an accepted answer that still overlaps a predicted agent box at some knot (the collision
+   slack was used: e.g. an agent forecast on top of the ego) is returned with the status
+   "collision not avoided" (`result.accepted_status`), never as a clean "solved".
 
 One `osqp.OSQP` is set up per sparsity pattern (which depends on the config only) and then
 only updated (q, l, u, Px, Ax): no new workspace per sample. SCP passes warm-start from the
@@ -55,6 +58,7 @@ from refine.result import (
     STATUS_SOLVED_INACCURATE,
     RefineResult,
     ViolationReport,
+    accepted_status,
 )
 
 __all__ = ["Refiner", "osqp_settings", "solve_to_rows"]
@@ -334,7 +338,7 @@ class Refiner:
             accel_mps2=dense.accel,
             plan_xy=dense.xy[stride::stride].copy(),
             found=True,
-            status=step.status,
+            status=accepted_status(step.status, step.report),
             fallback_reason=None,
             scp_passes=len(statuses),
             iterations=iterations,

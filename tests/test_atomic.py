@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -131,3 +133,59 @@ def test_directory_overwrite_with_exception_keeps_old(tmp_path: Path) -> None:
         raise ValueError
     assert listing(final) == ["old.txt"]
     assert listing(tmp_path) == ["cache"]
+
+
+def dead_pid() -> int:
+    """The id of a process that has just ended (and been reaped)."""
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()
+    return proc.pid
+
+
+def leftovers(folder: Path, name: str, pid: int) -> list[Path]:
+    """What a run of process `pid` killed while writing `name` would leave in `folder`."""
+    partial = folder / f".{name}.partial-{pid}-0123abcd"
+    partial.mkdir()
+    (partial / "half_written.bin").write_bytes(b"x")
+    tmp = folder / f".{name}.tmp-{pid}-89abcdef"
+    tmp.write_bytes(b"x")
+    return [partial, tmp]
+
+
+@pytest.mark.parametrize("write", ["atomic_directory", "atomic_write_bytes"])
+def test_the_next_write_removes_the_temporaries_of_dead_processes_only(
+    tmp_path: Path, write: str
+) -> None:
+    dead = leftovers(tmp_path, "out", dead_pid())
+    live = leftovers(tmp_path, "out", os.getpid())  # e.g. a concurrent write of this process
+    other = leftovers(tmp_path, "other", dead_pid())  # another output's: not ours to clean
+    final = tmp_path / "out"
+    if write == "atomic_directory":
+        with atomic_directory(final) as tmp:
+            (tmp / "new.txt").write_text("new")
+    else:
+        atomic_write_bytes(final, b"new")
+    assert not any(p.exists() for p in dead)
+    assert listing(tmp_path) == sorted(["out", *(p.name for p in live + other)])
+
+
+def test_a_previous_output_moved_aside_by_a_killed_swap_is_restored(tmp_path: Path) -> None:
+    final = tmp_path / "cache"
+    old = tmp_path / f".cache.old-{dead_pid()}-0123abcd"  # killed between the two renames
+    old.mkdir()
+    (old / "old.txt").write_text("old")
+    with pytest.raises(FileExistsError, match="cache"), atomic_directory(final):
+        pytest.fail("the restored output exists: the body must not run")
+    assert listing(tmp_path) == ["cache"]
+    assert (final / "old.txt").read_text() == "old"
+
+
+def test_a_stale_copy_of_a_replaced_output_is_deleted(tmp_path: Path) -> None:
+    final = tmp_path / "cache"
+    final.mkdir()
+    (final / "new.txt").write_text("new")
+    (tmp_path / f".cache.old-{dead_pid()}-0123abcd").mkdir()  # killed while deleting it
+    with atomic_directory(final, overwrite=True) as tmp:
+        (tmp / "newer.txt").write_text("newer")
+    assert listing(tmp_path) == ["cache"]
+    assert listing(final) == ["newer.txt"]

@@ -29,6 +29,7 @@ data:
   num_workers: 0 # [-] DataLoader workers
   in_memory: true # decode each sample once (400 small samples)
   only_full_future: false # false: train on all samples, missing future steps masked (VAD)
+  allow_train_on_val: false # true: train even if train and val are the same split / share samples
 optimizer:
   lr: 1.0e-3 # [-] peak AdamW lr (an MLP; VAD's network uses 2e-4)
   weight_decay: 0.01 # [-] VAD

@@ -28,6 +28,7 @@ data:
   num_workers: 0 # [-] DataLoader workers
   in_memory: false
   only_full_future: false
+  allow_train_on_val: false # true: train even if train and val are the same split / share samples
 optimizer:
   lr: 1.0e-3 # [-] peak AdamW lr
   weight_decay: 0.01 # [-]

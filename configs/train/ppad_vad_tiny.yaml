@@ -149,6 +149,7 @@ data:
   num_workers: 4 # [-] DataLoader workers
   in_memory: false
   only_full_future: false
+  allow_train_on_val: false # true: train even if train and val are the same split / share samples
 optimizer:
   lr: 0.0002 # [-] peak AdamW lr (VAD 2e-4)
   weight_decay: 0.01 # [-]

@@ -15,6 +15,7 @@ import numpy as np
 from nuscenes.eval.detection.utils import category_to_detection_name
 from nuscenes.nuscenes import NuScenes
 
+from ppad_opt.data.stable_atan2 import atan2
 from ppad_opt.geometry import quaternion_to_matrix
 from ppad_opt.types import AgentBoxes, AgentFutures, DetectionClass, FutureBoxes
 
@@ -121,7 +122,7 @@ def _in_frame(
     R, t = lidar_from_global[:3, :3], lidar_from_global[:3, 3]
     center = anns.center[rows] @ R.T + t
     heading = anns.heading[rows] @ R.T
-    yaw = np.arctan2(heading[:, 1], heading[:, 0])
+    yaw = atan2(heading[:, 1], heading[:, 0])  # not np.arctan2: see stable_atan2
     velocity = (anns.velocity[rows] @ R.T)[:, :2]
     return center, yaw, velocity
 

@@ -4,12 +4,15 @@ Layout of a cache directory (built under a temporary name by `atomic_directory`,
 interrupted conversion leaves no directory that `open_cache` accepts):
 
     manifest.json          schema version, ppad-opt and nuscenes-devkit versions, dataroot,
-                           version, split, ConvertConfig, counts, scenes, sha256 per data file
+                           version, split, ConvertConfig, counts, scenes, sha256 per data file,
+                           manifest_sha256: a sha256 per manifest field (`manifest_checksum`)
     index.npz              per sample: sample_token, scene_index, frame_index, timestamp_us,
                            fut_valid, command (for filtering without opening scene files)
     scenes/NNNNN_<scene>.npz   one scene's records as named arrays (`record_arrays`)
 
-Every `.npz` is read with `np.load(allow_pickle=False)`. The manifest is written last.
+Every `.npz` is read with `np.load(allow_pickle=False)`. The manifest is written last. A cache
+whose manifest was edited after conversion (other than `dataroot`), or whose counts disagree
+with its index and scene list, is refused with the field named.
 """
 
 from __future__ import annotations
@@ -29,13 +32,16 @@ import numpy as np
 import ppad_opt
 from ppad_opt.config import ConfigError, from_dict, to_dict
 from ppad_opt.data.convert_config import ConvertConfig
+from ppad_opt.data.manifest_checksum import MANIFEST_SHA256, changed_fields, field_digests
 from ppad_opt.data.record_arrays import SceneArrays, records_to_arrays
 from ppad_opt.types import SampleRecord
 
 __all__ = ["MANIFEST", "SCHEMA_VERSION", "Cache", "CacheError", "CacheWriter", "open_cache"]
 
-# Bump whenever the arrays written by `record_arrays` or the manifest change meaning.
-SCHEMA_VERSION = 1
+# Bump whenever the arrays written by `record_arrays` or the manifest change meaning, and say
+# what changed in `_SCHEMA_CHANGES` (the refusal of an older cache quotes it).
+SCHEMA_VERSION = 2
+_SCHEMA_CHANGES = {2: "version 2 adds manifest_sha256, a checksum of the manifest itself"}
 MANIFEST = "manifest.json"
 INDEX = "index.npz"
 SCENES = "scenes"
@@ -61,6 +67,13 @@ def _npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
             with zf.open(info, "w", force_zip64=True) as f:
                 np.lib.format.write_array(f, np.asanyarray(array), allow_pickle=False)
     return buf.getvalue()
+
+
+def content_digest(manifest: dict[str, Any]) -> str:
+    """16 hex digits of the sha256 over the cache's file checksums (`manifest["sha256"]`): two
+    caches with the same digest hold the same samples, whatever their folder or manifest says."""
+    table = json.dumps(manifest["sha256"], sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(table.encode("utf-8")).hexdigest()[:16]
 
 
 def devkit_version() -> str:
@@ -147,6 +160,7 @@ class CacheWriter:
             "scenes": self._scenes,
             "sha256": dict(sorted(self._files.items())),
         }
+        manifest[MANIFEST_SHA256] = field_digests(manifest)
         text = json.dumps(manifest, indent=1) + "\n"
         (self.directory / MANIFEST).write_text(text, encoding="utf-8")
         return manifest
@@ -171,6 +185,7 @@ class Cache:
         self.fut_valid: np.ndarray = index["fut_valid"]
         self.command: np.ndarray = index["command"]
         self._row = {t: i for i, t in enumerate(self.tokens)}
+        self._check_counts()
         starts = np.concatenate([[0], np.cumsum([s["samples"] for s in self.scenes])])
         self._scene_start = starts.astype(np.int64)
         self._open: OrderedDict[int, SceneArrays] = OrderedDict()
@@ -179,6 +194,29 @@ class Cache:
             self.convert_config = from_dict(ConvertConfig, manifest["convert_config"], MANIFEST)
         except ConfigError as exc:
             raise CacheError(f"{path / MANIFEST}: bad convert_config ({exc}); {_RERUN}") from exc
+
+    def _check_counts(self) -> None:
+        """The manifest's `counts` and `scenes[j].samples` against the samples in the index."""
+        n, scenes = len(self.tokens), self.scenes
+        problems = []
+        if self.manifest["counts"].get("samples") != n:
+            problems.append(f"counts.samples is {self.manifest['counts'].get('samples')!r}")
+        if self.manifest["counts"].get("scenes") != len(scenes):
+            problems.append(f"counts.scenes is {self.manifest['counts'].get('scenes')!r}")
+        if n and not 0 <= int(self.scene_index.min()) <= int(self.scene_index.max()) < len(scenes):
+            problems.append(f"{INDEX} refers to scenes outside the {len(scenes)} of scenes[]")
+        else:
+            per_scene = np.bincount(self.scene_index, minlength=len(scenes)).tolist()
+            problems += [
+                f"scenes[{j}].samples is {s.get('samples')!r} ({INDEX} holds {per_scene[j]})"
+                for j, s in enumerate(scenes)
+                if s.get("samples") != per_scene[j]
+            ]
+        if problems:
+            raise CacheError(
+                f"{self.path / MANIFEST}: {'; '.join(problems)}, but {INDEX} holds {n} samples "
+                f"of {len(scenes)} scenes; {_RERUN}"
+            )
 
     def __len__(self) -> int:
         return len(self.tokens)
@@ -233,12 +271,17 @@ class Cache:
         return [scene.record(k) for k in range(len(scene))]
 
 
+def _older(version: object, than: int) -> bool:
+    return isinstance(version, int) and not isinstance(version, bool) and version < than
+
+
 def open_cache(path: str | Path, verify: bool = True) -> Cache:
     """Open a cache directory; raise CacheError naming the file that is missing or wrong.
 
-    Refuses: no manifest, unreadable manifest, another schema version, a missing data file
-    and (with ``verify``, checked for every file now; otherwise when a file is first read) a
-    sha256 mismatch.
+    Refuses: no manifest, unreadable manifest, another schema version, a manifest edited
+    after conversion (any field but `dataroot`), counts that disagree with the index, a
+    missing data file and (with ``verify``, checked for every file now; otherwise when a file
+    is first read) a sha256 mismatch.
     """
     root = Path(path)
     manifest_path = root / MANIFEST
@@ -252,13 +295,23 @@ def open_cache(path: str | Path, verify: bool = True) -> Cache:
         raise CacheError(f"{manifest_path} is not valid JSON ({exc}); {_RERUN}") from exc
     version = manifest.get("schema_version") if isinstance(manifest, dict) else None
     if version != SCHEMA_VERSION:
+        news = "; ".join(_SCHEMA_CHANGES[v] for v in sorted(_SCHEMA_CHANGES) if _older(version, v))
         raise CacheError(
             f"{manifest_path} has cache schema version {version!r}, this ppad-opt reads "
-            f"{SCHEMA_VERSION}; {_RERUN}"
+            f"{SCHEMA_VERSION}{f' ({news})' if news else ''}; {_RERUN}"
         )
-    for key in ("scenes", "sha256", "convert_config", "counts"):
+    for key in ("scenes", "sha256", "convert_config", "counts", MANIFEST_SHA256):
         if key not in manifest:
             raise CacheError(f"{manifest_path} lacks {key!r}; {_RERUN}")
+    try:
+        changed = changed_fields(manifest)
+    except ValueError as exc:
+        raise CacheError(f"{manifest_path}: {exc}; {_RERUN}") from exc
+    if changed:
+        raise CacheError(
+            f"{manifest_path} was edited after conversion: {', '.join(changed)} no longer "
+            f"match {MANIFEST_SHA256!r}; {_RERUN}"
+        )
     for relative, digest in manifest["sha256"].items():
         file = root / relative
         if not file.is_file():

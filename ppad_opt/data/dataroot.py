@@ -1,7 +1,9 @@
 """Open a nuScenes dataroot with the devkit, after checking its layout file by file.
 
 The devkit fails late and vaguely on an incomplete dataroot (an `AssertionError` on a folder,
-a `KeyError` deep in a loader); `check_dataroot` names the missing or wrong thing first.
+a `KeyError` deep in a loader, a `JSONDecodeError` naming no file); `check_dataroot` names the
+missing or wrong thing first, and the tables are loaded through `table_json.read_table`, so a
+table that is empty, truncated or not a list of objects is named with line and column.
 Layout (nuscenes-devkit 1.2.0, ../shared/research/data.md §1):
 
     <dataroot>/<version>/{13 tables}.json
@@ -12,7 +14,6 @@ Layout (nuscenes-devkit 1.2.0, ../shared/research/data.md §1):
 
 from __future__ import annotations
 
-import json
 import re
 from collections.abc import Collection
 from pathlib import Path
@@ -21,6 +22,8 @@ from typing import Any
 from nuscenes.can_bus.can_bus_api import NuScenesCanBus
 from nuscenes.map_expansion.map_api import NuScenesMap
 from nuscenes.nuscenes import NuScenes
+
+from ppad_opt.data import table_json
 
 __all__ = [
     "CAN_BLACKLIST",
@@ -70,13 +73,16 @@ class DatarootError(ValueError):
 
 def _read_table(path: Path) -> list[dict[str, Any]]:
     try:
-        with path.open(encoding="utf-8") as f:
-            table = json.load(f)
-    except json.JSONDecodeError as exc:
-        raise DatarootError(f"table {path} is not valid JSON: {exc}") from exc
-    if not isinstance(table, list):
-        raise DatarootError(f"table {path} must be a JSON list, got {type(table).__name__}")
-    return table
+        return table_json.read_table(path)
+    except table_json.TableError as exc:
+        raise DatarootError(str(exc)) from exc
+
+
+class _CheckedNuScenes(NuScenes):
+    """`NuScenes` whose tables are read by `table_json.read_table` (errors name the file)."""
+
+    def __load_table__(self, table_name: str) -> list[dict[str, Any]]:
+        return _read_table(Path(self.table_root) / f"{table_name}.json")
 
 
 def has_can_bus(scene_name: str) -> bool:
@@ -105,8 +111,13 @@ def check_dataroot(
             f"{', '.join(present) or 'none'}"
         )
     for name in TABLE_NAMES:
-        if not (table_root / f"{name}.json").is_file():
-            raise DatarootError(f"table {table_root / f'{name}.json'} is missing")
+        table = table_root / f"{name}.json"
+        if not table.is_file():
+            raise DatarootError(f"table {table} is missing")
+        try:
+            table_json.check_table_file(table)
+        except table_json.TableError as exc:
+            raise DatarootError(str(exc)) from exc
 
     for record in _read_table(table_root / "map.json"):
         png = root / str(record.get("filename", ""))
@@ -164,7 +175,9 @@ def open_dataroot(
     root = Path(dataroot)
     needs_can = check_dataroot(root, version, scenes)
     try:
-        nusc = NuScenes(version=version, dataroot=str(root), verbose=False)
+        nusc: NuScenes = _CheckedNuScenes(version=version, dataroot=str(root), verbose=False)
+    except DatarootError:
+        raise
     except Exception as exc:  # the devkit raises bare Exceptions, KeyErrors, ...
         raise DatarootError(f"nuscenes-devkit cannot load {root / version}: {exc!r}") from exc
     maps: dict[str, NuScenesMap] = {}

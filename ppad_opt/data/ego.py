@@ -19,7 +19,8 @@ from typing import Any
 import numpy as np
 
 from ppad_opt.data.convert_config import ConvertConfig
-from ppad_opt.geometry import quaternion_to_yaw, transform_points, wrap_angle
+from ppad_opt.data.stable_atan2 import atan2
+from ppad_opt.geometry import transform_points, wrap_angle
 from ppad_opt.types import Command, EgoState, Trajectory
 
 __all__ = [
@@ -83,7 +84,7 @@ class CanTrack:
 def lidar_poses_2d(lidar_from_global: np.ndarray, global_from_lidar: np.ndarray) -> np.ndarray:
     """(K, 3) x, y [m], yaw [rad] of K LiDAR poses (K, 4, 4) in the frame `lidar_from_global`."""
     T = lidar_from_global @ global_from_lidar
-    return np.stack([T[:, 0, 3], T[:, 1, 3], np.arctan2(T[:, 1, 0], T[:, 0, 0])], axis=-1)
+    return np.stack([T[:, 0, 3], T[:, 1, 3], atan2(T[:, 1, 0], T[:, 0, 0])], axis=-1)
 
 
 def ego_future(
@@ -235,7 +236,9 @@ def can_bus_vector(
         out[7:10] = can.accel_mps2[pose_index]
         out[10:13] = can.rotation_rate_rps[pose_index]
         out[13:16] = can.vel_mps[pose_index]
-    yaw_deg = math.degrees(float(quaternion_to_yaw(np.asarray(ego_rotation_wxyz, dtype=float))))
+    # `geometry.quaternion_to_yaw`'s formula through libm: np.arctan2 differs by CPU (stable_atan2).
+    w, x, y, z = (float(v) for v in ego_rotation_wxyz)
+    yaw_deg = math.degrees(math.atan2(2.0 * (x * y + w * z), w * w + x * x - y * y - z * z))
     yaw_deg = yaw_deg + 360.0 if yaw_deg < 0 else yaw_deg
     out[16] = math.radians(yaw_deg)
     out[17] = yaw_deg

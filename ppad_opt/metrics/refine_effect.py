@@ -1,8 +1,10 @@
 """What refinement changed, over a plans file with raw and refined plans (metrics.json "refine").
 
 - status_counts: the plans' `refine_status` by kind: "solved", "solved inaccurate" (accepted
-  after the post-check), "fallback: <why>" (the reason's first clause; the refined plan is then
-  the raw one); fallback_rate = fallbacks / samples;
+  after the post-check), "collision not avoided" (accepted, kinematically feasible, but still
+  overlapping a predicted agent), "fallback: <why>" (the reason's first clause; the refined
+  plan is then the raw one); fallback_rate = fallbacks / samples; collision_not_avoided: the
+  accepted samples whose refined plan still collides (`ppad_opt/refine_status.py`);
 - l2_shift_m: per sample, the mean over the T steps of |refined - raw| [m] (0 for fallbacks);
   mean / median / max over all samples and over the accepted ones;
 - kinematics_accepted: the samples whose refinement was accepted, how many of them still
@@ -24,10 +26,9 @@ from typing import Any
 import numpy as np
 
 from ppad_opt.kinematics import KINEMATIC_QUANTITIES, KinematicReport
+from ppad_opt.refine_status import FALLBACK_PREFIX, STATUS_COLLISION_NOT_AVOIDED
 
 __all__ = ["FALLBACK_PREFIX", "predicted_summary", "refine_summary", "refine_times", "status_kind"]
-
-FALLBACK_PREFIX = "fallback: "
 
 
 def status_kind(status: str) -> str:
@@ -76,6 +77,7 @@ def refine_summary(
         "accepted": int(sum(accepted)),
         "fallbacks": n - int(sum(accepted)),
         "fallback_rate": (n - sum(accepted)) / n if n else None,
+        "collision_not_avoided": sum(s == STATUS_COLLISION_NOT_AVOIDED for s in statuses),
         "l2_shift_m": {
             "all": _stats(shifts_m),
             "accepted": _stats([d for d, ok in zip(shifts_m, accepted, strict=True) if ok]),

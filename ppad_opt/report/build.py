@@ -7,23 +7,29 @@ refined, and the solver status per sample), `histograms.png` (`plots`), `worst_<
 `worst_<k>_<token>_cam.png` (their plans projected into CAM_FRONT), and
 `summary.md` / `summary.html` (the same content: headline table raw vs refined, the refiner's
 statuses, fallbacks, times and L2 shift, the pictures and every table of `ppad eval`).
+
+The folder is assembled under a temporary name and swapped in whole (`atomic_directory`): an
+interrupted run leaves the previous report as it was, and no file of an older report (a
+`worst_3_*` of a run with more pictures) survives a new one. `ppad report` refuses an existing
+folder unless `--overwrite`; `build_report` itself always replaces it.
 """
 
 from __future__ import annotations
 
 import csv
 import io
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from tqdm import tqdm
 
-from ppad_opt.atomic import atomic_write_text
+from ppad_opt.atomic import atomic_directory, atomic_write_text
 from ppad_opt.data.cache import Cache, open_cache
 from ppad_opt.eval_report import format_tables
 from ppad_opt.evaluate import EvalResult, evaluate
 from ppad_opt.metrics.metrics_config import MetricsConfig
+from ppad_opt.outputs import check_output
 from ppad_opt.plans import read_plans
 from ppad_opt.report.document import Block, Heading, Image, Pre, Table, Text, to_html, to_markdown
 from ppad_opt.report.plots import histograms_png
@@ -96,6 +102,12 @@ def _headline(res: EvalResult) -> Table:
     return Table(("metric", *kinds), tuple(rows))
 
 
+def _skipped(samples: dict[str, Any]) -> str:
+    """The summary's note on the samples --skip-invalid dropped ("" when none were)."""
+    n = samples["skipped"]
+    return f", {n} invalid samples skipped ({samples['skipped_reasons']})" if n else ""
+
+
 def _refine_blocks(res: EvalResult) -> list[Block]:
     r = res.metrics.get("refine")
     if r is None:
@@ -107,7 +119,9 @@ def _refine_blocks(res: EvalResult) -> list[Block]:
     )
     return [
         Text(
-            f"{r['samples']} samples: {r['accepted']} refined plans accepted, {r['fallbacks']} "
+            f"{r['samples']} samples: {r['accepted']} refined plans accepted "
+            f"({r['collision_not_avoided']} of them still colliding with a predicted "
+            f"agent: collision not avoided), {r['fallbacks']} "
             f"fell back to the raw plan (fallback rate {_pct(r['fallback_rate'])}%). Refine "
             f"time per sample: median {_num(ms['median'], 1)} ms, p95 {_num(ms['p95'], 1)} ms. "
             f"L2 shift refined vs raw: mean {_num(shift['mean'])} m, max {_num(shift['max'])} m. "
@@ -126,18 +140,50 @@ def build_report(
     worst: int = 6,
     progress: bool = True,
     camera: bool = True,
+    skip_invalid: bool = False,
 ) -> ReportResult:
-    """Evaluate `plans_path` on `cache` and write the report into `out_dir` (module docstring).
+    """Evaluate `plans_path` on `cache` and write the report as the folder `out_dir`, replacing
+    it whole (module docstring); OutputError if `out_dir` holds the plans file.
     camera: also project the worst samples' plans into CAM_FRONT (`viz.camera`; skipped, with
     a line in the summary, when the cache's dataroot has no images). Raises what `evaluate`
-    raises for plans that do not fit the cache."""
+    raises for plans that do not fit the cache; skip_invalid: drop and count the bad samples
+    instead (`ppad eval --skip-invalid`; the summary says how many)."""
+    final = check_output(out_dir, overwrite=True, kind="dir", inputs={"plans": plans_path})
+    with atomic_directory(final, overwrite=True) as tmp:
+        res = _write_report(cache, plans_path, tmp, cfg, worst, progress, camera, skip_invalid)
+
+    def moved(path: Path) -> Path:
+        return final / path.relative_to(tmp)
+
+    return ReportResult(
+        out_dir=final,
+        samples_csv=moved(res.samples_csv),
+        markdown=moved(res.markdown),
+        html=moved(res.html),
+        images=tuple(moved(p) for p in res.images),
+        evaluation=replace(res.evaluation, out_dir=moved(res.evaluation.out_dir)),
+    )
+
+
+def _write_report(
+    cache: Cache | str | Path,
+    plans_path: str | Path,
+    out_dir: Path,
+    cfg: MetricsConfig | None,
+    worst: int,
+    progress: bool,
+    camera: bool,
+    skip_invalid: bool,
+) -> ReportResult:
+    """Write every file of the report into the (new, empty) folder `out_dir`."""
     from ppad_opt.viz.camera import render_camera
     from ppad_opt.viz.scene import render_sample
 
     cfg = cfg or MetricsConfig()
     cache = cache if isinstance(cache, Cache) else open_cache(cache)
     out = Path(out_dir)
-    res = evaluate(cache, plans_path, out / "eval", cfg, progress=progress)
+    res = evaluate(cache, plans_path, out / "eval", cfg, skip_invalid=skip_invalid,
+                   progress=progress)  # fmt: skip
     evals = list(res.samples)
     rows = sample_rows(evals)
     buf = io.StringIO()
@@ -184,7 +230,8 @@ def build_report(
             f"Plans {plans_path} (planner {header.producer.planner}, checkpoint "
             f"{header.producer.checkpoint_sha256 or '-'}) on {header.dataset.version}/"
             f"{header.dataset.split}: {m['samples']['evaluated']} samples, "
-            f"{m['samples']['fut_valid']} with a full 3 s future. Flags: ego_status_in_bev="
+            f"{m['samples']['fut_valid']} with a full 3 s future"
+            f"{_skipped(m['samples'])}. Flags: ego_status_in_bev="
             f"{header.flags.ego_status_in_bev}, ego_status_in_planner="
             f"{header.flags.ego_status_in_planner}, command_source="
             f"{header.flags.command_source}."

@@ -1,7 +1,10 @@
 """`ppad viz`: bird's-eye-view PNGs of one sample or of a whole scene (plus an mp4).
 
     ppad viz --data CACHE [--plans PLANS.jsonl] (--sample TOKEN | --index I | --scene NAME)
-             --out DIR [--mp4] [--no-progress]
+             --out DIR [--mp4] [--camera] [--overwrite] [--no-progress]
+
+--out is a folder that may hold other pictures; a PNG (or mp4) that this run would write and
+that exists already is refused before anything is drawn, unless --overwrite.
 
 With --plans the file is validated against the cache (`validate_plans`, skip_invalid: a
 sample whose plan is invalid is drawn without plans; plans of another dataset are an error),
@@ -17,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ppad_opt.cli_checks import OVERWRITE_HELP, input_file, output
 from ppad_opt.data.cache import Cache, open_cache
 from ppad_opt.plans import PlanRecord, read_plans
 from ppad_opt.plans_validation import validate_plans
@@ -34,7 +38,7 @@ __all__ = ["add_viz_parser", "run_viz"]
 
 USAGE = (
     "ppad viz --data CACHE [--plans PLANS.jsonl] (--sample TOKEN | --index I | --scene NAME) "
-    "--out DIR [--mp4] [--camera] [--no-progress]"
+    "--out DIR [--mp4] [--camera] [--overwrite] [--no-progress]"
 )
 
 
@@ -53,6 +57,7 @@ def add_viz_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParse
     p.add_argument("--mp4", action="store_true", help="--scene: also an mp4 (needs ffmpeg)")
     p.add_argument("--camera", action="store_true",
                    help="--sample / --index: also the plans projected into CAM_FRONT")  # fmt: skip
+    p.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run_viz)
 
@@ -75,19 +80,39 @@ def _marks(
     return out
 
 
+def _targets(args: argparse.Namespace, cache: Cache, out: Path) -> tuple[list[int], list[Path]]:
+    """The cache indices to draw and every file this run would write for them."""
+    if args.scene is not None:
+        indices = scene_indices(cache, args.scene)
+        frames = [out / frame_filename(cache.record(i)) for i in indices]
+        return indices, frames + ([out / f"{args.scene}.mp4"] if args.mp4 else [])
+    if args.sample is not None:
+        index = sample_index(cache, args.sample)
+    elif not 0 <= args.index < len(cache):
+        raise ValueError(f"--index {args.index} out of range: the cache has {len(cache)} samples")
+    else:
+        index = args.index
+    png = out / frame_filename(cache.record(index))
+    return [index], [png] + ([png.with_name(png.stem + "_cam.png")] if args.camera else [])
+
+
 def run_viz(args: argparse.Namespace) -> int:
     """Render what `args` asks for (module docstring), print where it went; returns 0."""
     if args.mp4 and args.scene is None:
         raise ValueError("--mp4 needs --scene (an mp4 of one frame is not a video)")
+    if args.plans:
+        input_file(args.plans, "--plans", "a plans file (JSON Lines)")
     cache = open_cache(args.data)
+    out = output(args.out, True, kind="dir")  # a folder (it may hold other pictures) or none
+    indices, files = _targets(args, cache, out)
+    for f in files:
+        output(f, args.overwrite, inputs={"--data": args.data, "--plans": args.plans})
     plans: dict[str, PlanRecord] = {}
     if args.plans:
         plans, skipped = _load_plans(args.plans, cache)
         if skipped:
             print(f"{skipped} sample(s) have no valid plan in {args.plans}: drawn without plans")
-    out = Path(args.out)
     if args.scene is not None:
-        indices = scene_indices(cache, args.scene)
         res = render_scene(
             cache, args.scene, plans, out, mp4=args.mp4,
             marks_by_token=_marks(cache, indices, plans), progress=not args.no_progress,
@@ -98,12 +123,7 @@ def run_viz(args: argparse.Namespace) -> int:
         elif res.message:
             print(res.message)
         return 0
-    if args.sample is not None:
-        index = sample_index(cache, args.sample)
-    elif not 0 <= args.index < len(cache):
-        raise ValueError(f"--index {args.index} out of range: the cache has {len(cache)} samples")
-    else:
-        index = args.index
+    index = indices[0]
     record = cache.record(index)
     plan = plans.get(record.sample_token)
     marks = _marks(cache, [index], plans).get(record.sample_token)

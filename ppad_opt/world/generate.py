@@ -80,7 +80,12 @@ def ego_travel_m(log: SceneLog) -> float:
 def generate_world(
     cfg: WorldConfig, seed: int, out_dir: Path, overwrite: bool = False, progress: bool = True
 ) -> WorldStats:
-    """Write the world `cfg` with `seed` as a nuScenes dataroot at `out_dir`."""
+    """Write the world `cfg` with `seed` (an integer >= 0) as a nuScenes dataroot at `out_dir`
+    (FileExistsError if it exists, unless `overwrite`: replaced once the new one is complete)."""
+    if seed < 0:
+        raise ValueError(f"seed: expected an integer >= 0, got {seed}")
+    if not overwrite and Path(out_dir).exists():  # before the simulation, not after it
+        raise FileExistsError(f"{out_dir} already exists (overwrite=True replaces it)")
     t0 = time.perf_counter()
     road_map, tables = build_map(cfg, seed)
     scenes = simulate_scenes(cfg, seed, road_map, tables, progress)

@@ -5,7 +5,8 @@ collision / boundary half-planes of the first pass (linearised along the learned
 exact nonlinear kinematic limits instead of the linearised rows. It is the slow, exact
 counterpart of the OSQP path: the same `RefineResult`, the same independent checks and the
 same fallback rules (ipopt not converged, or its answer past a limit by more than
-cfg.accept_tolerance -> the learned plan comes back with the status and the reason).
+cfg.accept_tolerance -> the learned plan comes back with the status and the reason; an
+accepted answer that still overlaps a predicted agent reads "collision not avoided").
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from refine.checks import violation_report
 from refine.config import RefineConfig
 from refine.inputs import RefineInput
 from refine.problem import prepare_sample, relinearise
-from refine.result import RefineResult
+from refine.result import RefineResult, accepted_status
 from refine.solver import Refiner
 
 __all__ = ["NlpRefiner"]
@@ -89,7 +90,7 @@ class NlpRefiner(Refiner):
             accel_mps2=dense.accel,
             plan_xy=dense.xy[stride::stride].copy(),
             found=True,
-            status=status,
+            status=accepted_status(status, report),
             fallback_reason=None,
             scp_passes=1,
             iterations=sol.iterations,

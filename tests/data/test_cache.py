@@ -105,7 +105,10 @@ def test_other_schema_version(cache_copy: Path) -> None:
     m = json.loads((cache_copy / MANIFEST).read_text())
     m["schema_version"] = SCHEMA_VERSION + 1
     (cache_copy / MANIFEST).write_text(json.dumps(m))
-    with pytest.raises(CacheError, match=r"schema version 2, .*reads 1; re-run `ppad convert`"):
+    expect = (
+        rf"schema version {SCHEMA_VERSION + 1}, .*reads {SCHEMA_VERSION}; re-run `ppad convert`"
+    )
+    with pytest.raises(CacheError, match=expect):
         open_cache(cache_copy)
 
 

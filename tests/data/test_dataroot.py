@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -95,3 +96,58 @@ def test_unknown_location(tiny_root_copy: Path) -> None:
 def test_not_a_directory(tmp_path: Path) -> None:
     with pytest.raises(DatarootError, match=r"is not a directory"):
         open_dataroot(tmp_path / "nothing", VERSION)
+
+
+@pytest.mark.parametrize("table", TABLE_NAMES)
+def test_empty_table_is_named(tiny_root_copy: Path, table: str) -> None:
+    (tiny_root_copy / VERSION / f"{table}.json").write_text("")
+    with pytest.raises(DatarootError, match=rf"{VERSION}/{table}.json: empty file$"):
+        open_dataroot(tiny_root_copy, VERSION)
+
+
+def _cut_after_first(text: str, char: str) -> str:
+    return text[: text.index(char) + 1]
+
+
+# (table, damage, the error after "<dataroot>/<version>/<table>.json: "); the column is that of
+# the file's last character, or where the parser stopped.
+DAMAGED_TABLES = [
+    pytest.param("sample", lambda t: t[:40], "truncated JSON at line 1 col 40, where the file ends",
+                 id="cut-in-a-string"),
+    # Cut right after the first ']' (the "translation" list): it still looks like a list, so
+    # only the devkit's load (through table_json.read_table) sees it.
+    pytest.param("sample_annotation", lambda t: _cut_after_first(t, "]"), None, id="cut-after-]"),
+    pytest.param("sample", lambda t: t.replace("{", "{{", 1),
+                 "invalid JSON at line 1 col 3: Expecting property name", id="invalid"),
+    pytest.param("sample", lambda t: '{"sample": []}', "not a JSON list of objects, but an object",
+                 id="object"),
+    pytest.param("sample", lambda t: "[1, 2]", "not a JSON list of objects, item 0 is a number",
+                 id="list-of-numbers"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("table", "damage", "error"), DAMAGED_TABLES)
+def test_damaged_table_is_named_with_line_and_column(
+    tiny_root_copy: Path, table: str, damage: Callable[[str], str], error: str | None
+) -> None:
+    path = tiny_root_copy / VERSION / f"{table}.json"
+    text = path.read_text()
+    path.write_text(damage(text))
+    if error is None:  # a one-line file cut after its first ']': col = that ']'s position
+        error = rf"truncated JSON at line 1 col {text.index(']') + 1}, where the file ends"
+    with pytest.raises(DatarootError, match=rf"^{path}: {error}"):
+        open_dataroot(tiny_root_copy, VERSION)
+
+
+def test_table_truncated_in_a_pretty_printed_file_names_line_and_column(
+    tiny_root_copy: Path,
+) -> None:
+    path = tiny_root_copy / VERSION / "sample.json"
+    pretty = json.dumps(json.loads(path.read_text()), indent=1)
+    # Cut after line 3, `  "token": "...",` of width w: the file ends at line 3 col w.
+    lines = pretty.split("\n")
+    path.write_text("\n".join(lines[:3]))
+    with pytest.raises(
+        DatarootError, match=rf"sample.json: truncated JSON at line 3 col {len(lines[2])},"
+    ):
+        check_dataroot(tiny_root_copy, VERSION)

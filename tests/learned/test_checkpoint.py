@@ -17,6 +17,7 @@ from learned.checkpoint import (
     load_checkpoint,
     load_model_state,
 )
+from learned.checkpoint_checksum import write_checksum
 from learned.ego_mlp import EgoMLP, EgoMLPConfig
 from learned.train_config import RESUME_MUST_MATCH
 from learned.trainer import train
@@ -102,11 +103,13 @@ def test_missing_and_unexpected_keys_are_named_when_strict(trained):
 
 
 def _rewrite(path, **changes):
+    """Rewrite a checkpoint with `changes`, as a writer of other contents would (checksum too)."""
     raw = torch.load(path, weights_only=True)
     raw.update(changes)
     buf = io.BytesIO()
     torch.save(raw, buf)
     path.write_bytes(buf.getvalue())
+    write_checksum(path, buf.getvalue())
 
 
 def test_another_format_version_is_refused(trained):

@@ -15,6 +15,8 @@ ALLOWED_PPAD = (
     "ppad_opt.config",
     "ppad_opt.data",
     "ppad_opt.atomic",
+    "ppad_opt.outputs",
+    "ppad_opt.stage_marker",
 )
 
 

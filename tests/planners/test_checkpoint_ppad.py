@@ -47,7 +47,7 @@ def untrained_checkpoint(config: Path, out: Path, *overrides: str) -> Path:
     return save_checkpoint(
         checkpoint_path(out, 0), model=model, optimizer=opt, scheduler=sched, cfg=cfg, step=0,
         epoch=0, step_in_epoch=0, rng=[{}], nonfinite_steps=0, metrics={},
-    )  # fmt: skip
+    ).path  # fmt: skip
 
 
 def plan_and_check(
