@@ -1,6 +1,6 @@
 """The `ppad` command: one entry point, one subcommand per job (see README.md).
 
-Every command checks its flags, inputs and outputs before it starts (`cli_checks`): an output
+Every command checks its flags, inputs and outputs before it starts (`jobs.checks`): an output
 that exists is refused unless `--overwrite` is given, and no command writes over one of its own
 inputs. An error is one line on stderr and exit status 2; Ctrl-C is one line and status 130.
 """
@@ -11,7 +11,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from ppad_opt.cli_checks import (
+from ppad_opt.config import ConfigError, apply_overrides, load_config
+from ppad_opt.jobs.checks import (
     OVERWRITE_HELP,
     error_message,
     input_file,
@@ -20,7 +21,6 @@ from ppad_opt.cli_checks import (
     output,
     refine_csv,
 )
-from ppad_opt.config import ConfigError, apply_overrides, load_config
 from ppad_opt.world.world_config import WorldConfig
 
 
@@ -84,7 +84,7 @@ def cmd_summary(args: argparse.Namespace) -> int:
 
 def cmd_plan(args: argparse.Namespace) -> int:
     from ppad_opt.data.cache import open_cache
-    from ppad_opt.pipeline import plan
+    from ppad_opt.jobs.plan import plan
     from ppad_opt.planners import make_planner
 
     if (args.planner is None) == (args.checkpoint is None):
@@ -116,8 +116,8 @@ def _refine_and_report(
     skip_flag: str | None = None,
 ) -> int:
     """Refine, then print what the written file holds: its statuses as `ppad eval` counts
-    them (`refine_pipeline.RefineRunSummary`), and the samples --skip-invalid dropped."""
-    from ppad_opt.refine_pipeline import refine_plans
+    them (`jobs.refine.RefineRunSummary`), and the samples --skip-invalid dropped."""
+    from ppad_opt.jobs.refine import refine_plans
     from refine.config import RefineConfig
 
     cfg = load_config(config, RefineConfig) if config else RefineConfig()
@@ -155,8 +155,8 @@ def cmd_refine(args: argparse.Namespace) -> int:
 
 
 def cmd_plans_import(args: argparse.Namespace) -> int:
-    from ppad_opt.plans import PlanFlags
-    from ppad_opt.plans_import import default_flags, import_plans
+    from ppad_opt.plans.format import PlanFlags
+    from ppad_opt.plans.importer import default_flags, import_plans
 
     flags = default_flags(args.format)
     ego = flags.ego_status_in_bev, flags.ego_status_in_planner
@@ -178,13 +178,13 @@ def cmd_plans_import(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from ppad_opt.demo import run_demo
+    from ppad_opt.jobs.demo import run_demo
 
     return run_demo(Path(args.out), seed=args.seed, overwrite=args.overwrite)
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from ppad_opt.eval_report import format_tables
+    from ppad_opt.evaluation.tables import format_tables
     from ppad_opt.metrics.metrics_config import MetricsConfig
     from ppad_opt.report import build_report
 
@@ -203,8 +203,8 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from learned.checkpoint import latest_checkpoint
-    from learned.export import export_checkpoint
+    from learned.training.checkpoint import latest_checkpoint
+    from learned.training.export import export_checkpoint
 
     src = latest_checkpoint(args.checkpoint)
     if src is None:
@@ -243,7 +243,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("caches", nargs="+")
     p.set_defaults(func=cmd_summary)
 
-    from learned.train import add_train_arguments  # builds the parser without importing torch
+    from learned.training.train import (
+        add_train_arguments,  # builds the parser without importing torch
+    )
 
     p = sub.add_parser("train", help="train a model (plain, or under torchrun for DDP)")
     add_train_arguments(p)
@@ -266,7 +268,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     p.set_defaults(func=cmd_plan)
 
-    from ppad_opt.cli_eval import add_eval_parser
+    from ppad_opt.evaluation.cli_eval import add_eval_parser
 
     add_eval_parser(sub)
 
@@ -343,7 +345,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     p.set_defaults(func=cmd_export)
 
-    from ppad_opt.cli_bench import add_bench_parser
+    from ppad_opt.jobs.cli_bench import add_bench_parser
 
     add_bench_parser(sub)
     return parser
@@ -351,7 +353,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _run(argv: list[str]) -> int:
     if argv[:1] == ["train"]:  # its own parser: --resume may follow the key=value overrides
-        from learned.train import main as train_main
+        from learned.training.train import main as train_main
 
         return train_main(argv[1:])
     args = build_parser().parse_args(argv)

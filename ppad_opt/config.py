@@ -30,6 +30,7 @@ from typing import Any, Literal, TypeVar, Union, cast, get_args, get_origin, get
 import yaml
 
 from ppad_opt.atomic import atomic_write_text
+from ppad_opt.strict_yaml import dump_yaml, load_yaml
 
 __all__ = [
     "ConfigError",
@@ -44,7 +45,6 @@ __all__ = [
 T = TypeVar("T")
 
 _NUMBER = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?")
-_MERGE_TAG = "tag:yaml.org,2002:merge"
 
 
 class ConfigError(ValueError):
@@ -54,36 +54,9 @@ class ConfigError(ValueError):
 # --------------------------------------------------------------------------- YAML
 
 
-class _StrictLoader(yaml.SafeLoader):
-    """``yaml.SafeLoader`` that rejects a mapping key given twice."""
-
-
-def _construct_unique_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode) -> dict[Any, Any]:
-    seen: list[Any] = []
-    for key_node, _ in node.value:
-        if key_node.tag == _MERGE_TAG:
-            continue
-        key = loader.construct_object(key_node, deep=True)
-        if key in seen:
-            raise yaml.constructor.ConstructorError(
-                "while constructing a mapping",
-                node.start_mark,
-                f"found duplicate key {key!r}",
-                key_node.start_mark,
-            )
-        seen.append(key)
-    return loader.construct_mapping(node, deep=True)
-
-
-_StrictLoader.add_constructor(
-    yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG,
-    _construct_unique_mapping,
-)
-
-
 def _load_yaml(text: str, source: str) -> Any:
     try:
-        return yaml.load(text, Loader=_StrictLoader)  # a SafeLoader subclass: safe
+        return load_yaml(text)
     except yaml.YAMLError as exc:
         raise ConfigError(f"{source}: not valid YAML: {exc}") from exc
 
@@ -386,23 +359,7 @@ def config_hash(cfg: Any) -> str:
     return hashlib.sha256(canonical.encode("utf-8")).hexdigest()[:12]
 
 
-class _Dumper(yaml.SafeDumper):
-    """SafeDumper that double-quotes strings holding YAML line breaks (NEL, LS, PS), which a
-    plain scalar would turn into spaces on reading back."""
-
-
-def _str_representer(dumper: yaml.SafeDumper, value: str) -> yaml.ScalarNode:
-    style = '"' if any(c in value for c in "\x85\u2028\u2029") else None
-    return dumper.represent_scalar("tag:yaml.org,2002:str", value, style=style)
-
-
-_Dumper.add_representer(str, _str_representer)
-
-
 def dump_config(cfg: Any, path: str | Path) -> Path:
     """Write ``cfg`` as YAML atomically; ``load_config(path, type(cfg)) == cfg``. Returns path."""
     header = f"# {type(cfg).__qualname__}, config_hash {config_hash(cfg)}\n"
-    body = yaml.dump(
-        to_dict(cfg), Dumper=_Dumper, sort_keys=False, allow_unicode=True, default_flow_style=None
-    )
-    return atomic_write_text(path, header + body)
+    return atomic_write_text(path, header + dump_yaml(to_dict(cfg)))

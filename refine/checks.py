@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ppad_opt.boxes import rect_corners, sat_overlap
 from ppad_opt.kinematics import DenseTrajectory, check_kinematics
-from ppad_opt.metrics.collision import rect_corners, sat_overlap
 from refine.agents import AgentKnots
 from refine.boundary_rows import Segments, near_segments
 from refine.config import RefineConfig

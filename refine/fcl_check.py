@@ -19,7 +19,7 @@ motion with conservative advancement is right on all 400 once each end pose is t
 that is what `continuous` uses. `conservative_advancement_toc` is an independent
 re-implementation on `fcl.distance` (linear interpolation of position and yaw) for tests.
 
-`sat_hits` is the vectorised separating-axis test (`ppad_opt.metrics.collision.sat_overlap`)
+`sat_hits` is the vectorised separating-axis test (`ppad_opt.boxes.sat_overlap`)
 for hot paths; it agrees with `hit` except for exactly touching boxes (fcl: contact, SAT: none).
 Positions are in the planning frame (x right, y forward) [m], headings CCW from +x [rad].
 """
@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import fcl
 import numpy as np
 
-from ppad_opt.metrics.collision import rect_corners, sat_overlap
+from ppad_opt.boxes import rect_corners, sat_overlap
 
 __all__ = [
     "SCREW_NUDGE_RAD",

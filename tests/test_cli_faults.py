@@ -15,9 +15,9 @@ from types import SimpleNamespace
 import pytest
 
 from ppad_opt.cli import main
-from ppad_opt.pipeline import plan
+from ppad_opt.jobs.plan import plan
 from ppad_opt.planners import make_planner
-from ppad_opt.plans import read_plans
+from ppad_opt.plans.format import read_plans
 from ppad_opt.report import build_report
 from ppad_opt.viz.scene import frame_filename
 from tests.planners.tiny_cache import convert_tiny_world

@@ -105,9 +105,9 @@ def test_a_killed_conversion_leaves_nothing_after_the_next_run(tiny_world, tmp_p
     [
         ("world", "ppad_opt.world.generate", "generate_world"),
         ("convert", "ppad_opt.data.converter", "convert"),
-        ("demo", "ppad_opt.demo", "run_demo"),
-        ("train", "learned.train", "run_train"),
-        ("plan", "ppad_opt.pipeline", "plan"),
+        ("demo", "ppad_opt.jobs.demo", "run_demo"),
+        ("train", "learned.training.train", "run_train"),
+        ("plan", "ppad_opt.jobs.plan", "plan"),
     ],
 )
 def test_ctrl_c_in_any_command_is_caught(
@@ -136,7 +136,7 @@ def test_ctrl_c_in_any_command_is_caught(
         pytest.fail(f"ppad {command}: KeyboardInterrupt escaped main")
     assert code == 130
     err = capsys.readouterr().err
-    if command == "train":  # logged by learned.train
+    if command == "train":  # logged by learned.training.train
         assert [r.getMessage() for r in caplog.records if r.levelname == "ERROR"] == ["interrupted"]
         assert err == ""
     else:

@@ -1,6 +1,6 @@
-# TrainConfig (learned/train_config.py): the AD-MLP-style ego-status baseline on the demo world.
+# TrainConfig (learned/training/train_config.py): the AD-MLP-style ego-status baseline on the demo world.
 # `ppad demo` writes the caches below; train with
-#   ppad train --config configs/train/ego_mlp.yaml            (or python -m learned.train ...)
+#   ppad train --config configs/train/ego_mlp.yaml            (or python -m learned.training.train ...)
 model:
   name: ego_mlp
   ego_mlp:

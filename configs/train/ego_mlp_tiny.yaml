@@ -1,4 +1,4 @@
-# TrainConfig (learned/train_config.py): ego_mlp sized for tests on the `tiny` world (CPU,
+# TrainConfig (learned/training/train_config.py): ego_mlp sized for tests on the `tiny` world (CPU,
 # seconds). Tests override data.train_cache / data.val_cache / output_dir.
 model:
   name: ego_mlp

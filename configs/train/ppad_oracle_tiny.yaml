@@ -1,5 +1,5 @@
-# TrainConfig (learned/train_config.py): PPAD `tiny` planner with oracle perception: the GT
-# agents and map are the tokens, no images (learned/oracle_scene.py). For the planning
+# TrainConfig (learned/training/train_config.py): PPAD `tiny` planner with oracle perception: the GT
+# agents and map are the tokens, no images (learned/perception/oracle_scene.py). For the planning
 # claims on a CPU (iterative vs one-shot: model.ppad.planner=one_shot, noisy off, ...).
 # Without cameras there is no temporal BEV to read the ego motion from, so the ego status goes
 # to the planner (ego_status_in_planner: true, recorded in every plans file), as the

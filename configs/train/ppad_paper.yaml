@@ -1,4 +1,4 @@
-# TrainConfig (learned/train_config.py): PPAD at the paper's sizes (VAD-base: ResNet-50 stages
+# TrainConfig (learned/training/train_config.py): PPAD at the paper's sizes (VAD-base: ResNet-50 stages
 # 2-4, 4 FPN levels, 200 x 200 BEV, 6-layer encoder and heads, 300 agent / 100 map queries,
 # 1280 x 720 images, queue 4) for GPUs and a real nuScenes cache; VAD's e2e recipe.
 model:

@@ -1,4 +1,4 @@
-# TrainConfig (learned/train_config.py): `ppad_paper` (configs/train/ppad_paper.yaml), stage 1 of VAD's
+# TrainConfig (learned/training/train_config.py): `ppad_paper` (configs/train/ppad_paper.yaml), stage 1 of VAD's
 # two-stage schedule: perception and motion only (planning weights zeta 0, no noisy branch),
 # 48 epochs (VAD: 48 + 12 instead of 60 e2e). Then stage 2 (ppad_paper_stage2.yaml) starts from this run's checkpoint:
 #   ppad train --config configs/train/ppad_paper_stage1.yaml

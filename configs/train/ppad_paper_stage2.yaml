@@ -1,4 +1,4 @@
-# TrainConfig (learned/train_config.py): `ppad_paper` (configs/train/ppad_paper.yaml), stage 2 of VAD's
+# TrainConfig (learned/training/train_config.py): `ppad_paper` (configs/train/ppad_paper.yaml), stage 2 of VAD's
 # two-stage schedule: every loss, starting from stage 1's weights (init_from: its run
 # directory, the latest checkpoint), 12 epochs, perception weights lambda_1 / lambda_2
 # lowered to 0.5 (VAD lowers them in stage 2; 0.5 is this project's choice). Run after

@@ -1,4 +1,4 @@
-# TrainConfig (learned/train_config.py): PPAD `tiny`, camera perception, sized for a CPU
+# TrainConfig (learned/training/train_config.py): PPAD `tiny`, camera perception, sized for a CPU
 # (ResNet-18 at width 16, 1 FPN level of 64, a 50 x 25 BEV, 1 encoder layer, 2-layer heads).
 # Train on the demo world's caches (`ppad demo` writes them):
 #   ppad train --config configs/train/ppad_tiny.yaml

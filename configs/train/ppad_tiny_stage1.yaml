@@ -1,4 +1,4 @@
-# TrainConfig (learned/train_config.py): `ppad_tiny` (configs/train/ppad_tiny.yaml), stage 1 of VAD's
+# TrainConfig (learned/training/train_config.py): `ppad_tiny` (configs/train/ppad_tiny.yaml), stage 1 of VAD's
 # two-stage schedule: perception and motion only (planning weights zeta 0, no noisy branch),
 # 1600 of the e2e run's 2000 steps. Then stage 2 (ppad_tiny_stage2.yaml) starts from this run's checkpoint:
 #   ppad train --config configs/train/ppad_tiny_stage1.yaml

@@ -1,4 +1,4 @@
-# TrainConfig (learned/train_config.py): PPAD at VAD-tiny sizes (ResNet-50 stage 4, 1 FPN level,
+# TrainConfig (learned/training/train_config.py): PPAD at VAD-tiny sizes (ResNet-50 stage 4, 1 FPN level,
 # 100 x 100 BEV, 3-layer encoder and heads, 640 x 360 images, queue 3) for one GPU and a real
 # nuScenes cache (`ppad convert`); VAD's e2e recipe (AdamW 2e-4, 60 epochs).
 model:

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ppad_opt.boxes import rect_corners, sat_overlap
 from ppad_opt.metrics.grid import clipped_footprints, rasterise_boxes, sparse_grid_hits, to_cells
 from ppad_opt.metrics.metrics_config import DETECTORS, MetricsConfig
 from ppad_opt.types import DetectionClass, SampleRecord
@@ -44,27 +45,8 @@ __all__ = [
     "ego_headings",
     "occupancy",
     "record_collisions",
-    "rect_corners",
-    "sat_overlap",
     "select_by_prefix",
 ]
-
-_SIGN_L = np.array([1.0, 1.0, -1.0, -1.0])  # corner order of geometry.box_corners_2d
-_SIGN_W = np.array([-1.0, 1.0, 1.0, -1.0])
-
-
-def rect_corners(
-    center: np.ndarray, length: np.ndarray | float, width: np.ndarray | float, yaw: np.ndarray
-) -> np.ndarray:
-    """(..., 4, 2) corners [m] of rectangles, the order of `geometry.box_corners_2d`
-    (front-right, front-left, rear-left, rear-right); center (..., 2), length/width/yaw (...)."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    hl, hw = np.multiply(length, 0.5), np.multiply(width, 0.5)
-    lx, ly, wx, wy = hl * c, hl * s, -hw * s, hw * c
-    out = np.empty((*np.shape(yaw), 4, 2))
-    out[..., 0] = center[..., :1] + _SIGN_L * lx[..., None] + _SIGN_W * wx[..., None]
-    out[..., 1] = center[..., 1:2] + _SIGN_L * ly[..., None] + _SIGN_W * wy[..., None]
-    return out
 
 
 def ego_headings(trajs: np.ndarray, min_step_m: float) -> np.ndarray:
@@ -89,27 +71,6 @@ def ego_footprints(trajs: np.ndarray, cfg: MetricsConfig) -> np.ndarray:
     yaw = ego_headings(trajs, cfg.heading_min_step_m)
     ahead = cfg.ego_center_ahead_m * np.stack([np.cos(yaw), np.sin(yaw)], axis=-1)
     return rect_corners(trajs + ahead, cfg.ego_length_m, cfg.ego_width_m, yaw)
-
-
-def sat_overlap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(...) signed SAT margin [m] of rectangles a, b (..., 4, 2) (corners in order), broadcast.
-
-    The minimum, over the 2 edge normals of each rectangle, of the overlap of their
-    projections: > 0 iff they overlap (then it is the penetration depth), <= 0 iff a
-    separating axis exists (then -value is a lower bound of their distance, exact when the
-    closest features are parallel edges).
-    """
-    margin: np.ndarray | None = None
-    for box in (a, b):
-        for e in (box[..., 1, :] - box[..., 0, :], box[..., 2, :] - box[..., 1, :]):
-            n = e / np.maximum(np.linalg.norm(e, axis=-1, keepdims=True), 1e-12)
-            # a rectangle's edge directions are its edge normals
-            pa = (a * n[..., None, :]).sum(-1)  # (..., 4)
-            pb = (b * n[..., None, :]).sum(-1)
-            ov = np.minimum(pa.max(-1), pb.max(-1)) - np.maximum(pa.min(-1), pb.min(-1))
-            margin = ov if margin is None else np.minimum(margin, ov)
-    assert margin is not None
-    return margin
 
 
 _PREFIX_CACHE: dict[tuple[str, ...], dict[str, bool]] = {}

@@ -37,7 +37,7 @@ from nuscenes.eval.detection.utils import detection_name_to_rel_attributes
 
 from ppad_opt.atomic import atomic_write_json
 from ppad_opt.geometry import transform_points, yaw_to_quaternion
-from ppad_opt.plan_parts import AgentForecasts
+from ppad_opt.plans.parts import AgentForecasts
 from ppad_opt.types import DetectionClass
 
 __all__ = [

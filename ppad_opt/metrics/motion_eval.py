@@ -31,7 +31,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from ppad_opt.metrics.motion import MotionAccumulator, min_ade_fde_mr
-from ppad_opt.plan_parts import AgentForecasts
+from ppad_opt.plans.parts import AgentForecasts
 from ppad_opt.types import AgentBoxes, AgentFutures, DetectionClass
 
 __all__ = [

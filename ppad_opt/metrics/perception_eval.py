@@ -33,7 +33,7 @@ from ppad_opt.metrics.detection_eval import DetectionResult, evaluate_detection,
 from ppad_opt.metrics.detection_export import forecasts_to_boxes, write_submission
 from ppad_opt.metrics.map_ap import MapAPAccumulator, MapAPConfig, MapAPResult
 from ppad_opt.metrics.motion_eval import MotionEvalAccumulator, MotionEvalConfig, MotionGroupResult
-from ppad_opt.plans import PLAN_STEP_S, AgentForecasts, MapVectors, PlanRecord
+from ppad_opt.plans.format import PLAN_STEP_S, AgentForecasts, MapVectors, PlanRecord
 from ppad_opt.types import SampleRecord
 
 __all__ = [

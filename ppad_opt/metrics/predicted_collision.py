@@ -15,9 +15,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ppad_opt.metrics.collision import ego_footprints, rect_corners, sat_overlap
+from ppad_opt.boxes import rect_corners, sat_overlap
+from ppad_opt.metrics.collision import ego_footprints
 from ppad_opt.metrics.metrics_config import MetricsConfig
-from ppad_opt.plans import AgentForecasts
+from ppad_opt.plans.format import AgentForecasts
 
 __all__ = ["mode_headings", "predicted_collisions"]
 

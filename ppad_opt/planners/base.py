@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, ClassVar, Protocol, runtime_checkable
 
 from ppad_opt.config import to_dict
-from ppad_opt.plans import PlanFlags, PlanRecord, Producer
+from ppad_opt.plans.format import PlanFlags, PlanRecord, Producer
 from ppad_opt.types import SampleRecord
 
 if TYPE_CHECKING:
@@ -26,7 +26,7 @@ __all__ = ["Planner", "RecordPlanner"]
 
 @runtime_checkable
 class Planner(Protocol):
-    """Anything `ppad_opt.pipeline.plan` can run.
+    """Anything `ppad_opt.jobs.plan.plan` can run.
 
     name: the planner's name in tables and headers; flags: what it uses (ego status, which
     command); producer(): the header's producer block (name, checkpoint and config hashes);

@@ -1,9 +1,9 @@
-"""`ego-mlp` and every trained network: the adapter from `learned.planner.CheckpointPlanner`.
+"""`ego-mlp` and every trained network: the adapter from `learned.models.planner.CheckpointPlanner`.
 
 The network returns one plan per command, (B, 3, T, 2) [m] in each sample's planning frame,
 indexed by `Command`; the plan evaluated is the one of the sample's GT command (VAD's
 protocol, `command_source: gt`) and all three are stored in `ego_plans_per_command`.
-A network with `predictions(batch)` (PPAD, `learned.predictions.PPADPredictions`) also gives
+A network with `predictions(batch)` (PPAD, `learned.models.predictions.PPADPredictions`) also gives
 each record its `agent_forecasts` (the valid agents: boxes, velocity, detection score, forecast
 modes and their probabilities) and `map_vectors` (the valid elements with class and score);
 every detection is written with its score (filtering is the reader's choice). Networks without
@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ppad_opt.plans import AgentForecasts, MapVectors, PlanFlags, PlanRecord, Producer
+from ppad_opt.plans.format import AgentForecasts, MapVectors, PlanFlags, PlanRecord, Producer
 from ppad_opt.types import Command
 
 if TYPE_CHECKING:
@@ -41,7 +41,7 @@ def file_sha256(path: str | Path, digits: int = 12) -> str:
 
 
 class CheckpointPlanner:
-    """Plans with a trained checkpoint through `learned.planner.CheckpointPlanner`.
+    """Plans with a trained checkpoint through `learned.models.planner.CheckpointPlanner`.
 
     checkpoint: a checkpoint file or a run directory (its newest checkpoint); device: torch
     device string; batch_size: samples per forward pass; data_config: the batch layout,
@@ -65,7 +65,7 @@ class CheckpointPlanner:
         model: Any = None,
     ) -> None:
         if model is None:
-            from learned.planner import CheckpointPlanner as LearnedPlanner
+            from learned.models.planner import CheckpointPlanner as LearnedPlanner
 
             model = LearnedPlanner(checkpoint, device)
         self.model = model
@@ -134,7 +134,7 @@ _MAP_FIELDS = ("points", "label", "score", "valid")
 
 
 def _numpy_fields(group: Any) -> dict[str, np.ndarray]:
-    """The tensors of a `learned.predictions` AgentPredictions / MapPredictions as numpy
+    """The tensors of a `learned.models.predictions` AgentPredictions / MapPredictions as numpy
     (float64, labels int64, masks bool), batch first."""
     import torch
 

@@ -8,7 +8,7 @@ from typing import ClassVar
 import numpy as np
 
 from ppad_opt.planners.base import RecordPlanner
-from ppad_opt.plans import PlanFlags, PlanRecord
+from ppad_opt.plans.format import PlanFlags, PlanRecord
 from ppad_opt.types import SampleRecord
 
 __all__ = ["GTPlanner", "gt_plan"]

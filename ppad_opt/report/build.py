@@ -26,11 +26,11 @@ from tqdm import tqdm
 
 from ppad_opt.atomic import atomic_directory, atomic_write_text
 from ppad_opt.data.cache import Cache, open_cache
-from ppad_opt.eval_report import format_tables
-from ppad_opt.evaluate import EvalResult, evaluate
+from ppad_opt.evaluation.evaluate import EvalResult, evaluate
+from ppad_opt.evaluation.tables import format_tables
 from ppad_opt.metrics.metrics_config import MetricsConfig
 from ppad_opt.outputs import check_output
-from ppad_opt.plans import read_plans
+from ppad_opt.plans.format import read_plans
 from ppad_opt.report.document import Block, Heading, Image, Pre, Table, Text, to_html, to_markdown
 from ppad_opt.report.plots import histograms_png
 from ppad_opt.report.rows import sample_rows, severity, violating_steps, worst_samples

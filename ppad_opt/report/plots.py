@@ -18,7 +18,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from ppad_opt.atomic import atomic_write_bytes
-from ppad_opt.eval_samples import SampleEval
+from ppad_opt.evaluation.samples import SampleEval
 from ppad_opt.kinematics import KINEMATIC_QUANTITIES
 
 __all__ = ["histograms_png"]

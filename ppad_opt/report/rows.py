@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from ppad_opt.eval_samples import PLAN_KINDS, SampleEval
+from ppad_opt.evaluation.samples import PLAN_KINDS, SampleEval
 from ppad_opt.kinematics import KINEMATIC_QUANTITIES
 from ppad_opt.metrics.metrics_config import DETECTORS
 from ppad_opt.types import Command

@@ -25,10 +25,10 @@ from matplotlib.axes import Axes
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Polygon
 
-from ppad_opt.metrics.collision import rect_corners
+from ppad_opt.boxes import rect_corners
 from ppad_opt.metrics.metrics_config import MetricsConfig
-from ppad_opt.plans import AgentForecasts, PlanRecord
-from ppad_opt.plans import MapVectors as PredictedMap
+from ppad_opt.plans.format import AgentForecasts, PlanRecord
+from ppad_opt.plans.format import MapVectors as PredictedMap
 from ppad_opt.types import VEHICLE_CLASSES, DetectionClass, MapClass, SampleRecord
 
 __all__ = ["GIDS", "PLAN_KINDS", "BevStyle", "agent_kind", "draw_bev"]

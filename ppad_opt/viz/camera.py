@@ -23,7 +23,7 @@ from matplotlib.figure import Figure
 from ppad_opt.atomic import atomic_write_bytes
 from ppad_opt.data.cache import Cache
 from ppad_opt.geometry import invert_rigid
-from ppad_opt.plans import PlanRecord
+from ppad_opt.plans.format import PlanRecord
 from ppad_opt.types import CameraInfo, SampleRecord
 from ppad_opt.viz.bev import BevStyle
 

@@ -20,10 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ppad_opt.cli_checks import OVERWRITE_HELP, input_file, output
 from ppad_opt.data.cache import Cache, open_cache
-from ppad_opt.plans import PlanRecord, read_plans
-from ppad_opt.plans_validation import validate_plans
+from ppad_opt.jobs.checks import OVERWRITE_HELP, input_file, output
+from ppad_opt.plans.format import PlanRecord, read_plans
+from ppad_opt.plans.validation import validate_plans
 from ppad_opt.viz.camera import render_camera
 from ppad_opt.viz.scene import (
     frame_filename,

@@ -31,7 +31,7 @@ from ppad_opt.data.cache import Cache
 from ppad_opt.metrics.metrics_config import MetricsConfig
 from ppad_opt.metrics.predicted_collision import predicted_collisions
 from ppad_opt.metrics.sample_metrics import evaluate_plans
-from ppad_opt.plans import PlanRecord
+from ppad_opt.plans.format import PlanRecord
 from ppad_opt.types import SampleRecord
 from ppad_opt.viz.bev import BevStyle, draw_bev
 

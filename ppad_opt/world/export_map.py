@@ -1,4 +1,5 @@
-"""RoadMap -> nuScenes map expansion (JSON version "1.3") and the `map` table's mask PNG.
+"""RoadMap -> nuScenes map expansion (JSON version "1.3") and the `map` table's mask PNG
+(`drivable_area`).
 
 Layer contents (map frame = nuScenes global frame, metres):
 - road_segment: one per road (curb to curb, `is_intersection` False) and per junction (True);
@@ -25,21 +26,22 @@ from typing import Any
 
 import cv2
 import numpy as np
-import shapely
-from shapely.geometry import LineString, MultiPolygon, Polygon
+from shapely.geometry import LineString, Polygon
 
 from ppad_opt.atomic import atomic_write_bytes, atomic_write_json
 from ppad_opt.geometry import wrap_angle
+from ppad_opt.world.drivable_area import (
+    drivable_area_polygons,
+    drivable_mask,
+    valid_parts,
+)
 from ppad_opt.world.polyline import Polyline
 from ppad_opt.world.road_map import LaneKind, Road, RoadMap
 from ppad_opt.world.tokens import make_uuid_token
 
 __all__ = [
     "MAP_VERSION",
-    "MASK_RESOLUTION_M",
     "build_map_expansion",
-    "drivable_area_polygons",
-    "drivable_mask",
     "map_record_token",
     "write_map",
 ]
@@ -49,10 +51,6 @@ LINE_NODE_SPACING_M = 1.0  # max spacing of line and lane-edge nodes
 ARC_PIECE_MAX_M = 2.0  # max length of one straight arcline piece
 ARC_SAG_TOL_M = 0.01  # max chord-to-curve distance of an arcline piece
 ARC_RADIUS_M = 999.0  # radius field of straight pieces (unused by 'S' segments)
-POLYGON_SIMPLIFY_M = 0.005  # collinear vertices of area layers are dropped within this
-MASK_RESOLUTION_M = 0.1  # devkit MapMask native resolution (10 px/m)
-MASK_MARGIN_M = 20.0  # mask extent beyond the road map bounds
-MIN_PART_AREA_M2 = 0.01  # slivers of a repaired self-intersecting outline are dropped
 _NODE_QUANTUM = 1e-4  # node coordinates are rounded to 0.1 mm; equal ones share a token
 
 LAYER_KEYS: tuple[str, ...] = (
@@ -123,27 +121,13 @@ class _MapBuilder:
     def areas(self, key: tuple[object, ...], xy: Any) -> list[str]:
         """Polygons of an area layer: a self-intersecting outline is split into its valid
         parts (largest first); collinear vertices are dropped within POLYGON_SIMPLIFY_M."""
-        parts = _valid_parts(Polygon(xy))
+        parts = valid_parts(Polygon(xy))
         if not parts:
             raise ValueError(f"map record {key}: outline encloses no area")
         return [
             self.polygon(key if k == 0 else (*key, k), np.asarray(p.exterior.coords))
             for k, p in enumerate(parts)
         ]
-
-
-def _valid_parts(geom: Any) -> list[Polygon]:
-    """Valid polygons making up `geom` (repaired with make_valid), largest first."""
-    if isinstance(geom, Polygon) and geom.is_valid:
-        geom = geom.simplify(POLYGON_SIMPLIFY_M, preserve_topology=True)
-        return [geom] if geom.area >= MIN_PART_AREA_M2 else []
-    if isinstance(geom, Polygon):
-        geom = shapely.make_valid(geom)
-    parts: list[Polygon] = []
-    for g in getattr(geom, "geoms", [geom]):
-        if isinstance(g, Polygon) or hasattr(g, "geoms"):
-            parts += _valid_parts(g)
-    return sorted(parts, key=lambda g: -g.area)
 
 
 def _resample(xy: np.ndarray, step_m: float = LINE_NODE_SPACING_M) -> np.ndarray:
@@ -178,15 +162,6 @@ def arcline_pieces(centerline: Polyline) -> list[dict[str, Any]]:
             }
         )
     return pieces
-
-
-def drivable_area_polygons(road_map: RoadMap) -> list[Polygon]:
-    """The union of all road and junction outlines, as polygons (city blocks are holes)."""
-    parts = [Polygon(road_map.road_polygon(r)) for r in road_map.roads]
-    parts += [Polygon(j.polygon) for j in road_map.intersections]
-    union = shapely.unary_union([q.buffer(1e-3) for p in parts for q in _valid_parts(p)])
-    union = union.simplify(POLYGON_SIMPLIFY_M, preserve_topology=True)
-    return list(union.geoms) if isinstance(union, MultiPolygon) else [union]
 
 
 def _road_block(road: Road, direction: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -365,30 +340,6 @@ def build_map_expansion(
     )
     head = {"version": MAP_VERSION, "canvas_edge": [float(v) for v in road_map.canvas_edge]}
     return head | b.layers
-
-
-def drivable_mask(road_map: RoadMap, drivable: list[Polygon] | None = None) -> np.ndarray:
-    """(H, W) uint8 drivable-area mask, 0 / 255, at MASK_RESOLUTION_M per pixel.
-
-    Pixel (row, col) = (H - y / res, x / res) as in the devkit's MapMask; the mask spans
-    x in [0, x_max + margin], y in [0, y_max + margin] of the road map bounds.
-    """
-    _, _, x_max, y_max = road_map.bounds()
-    width = int(np.ceil((x_max + MASK_MARGIN_M) / MASK_RESOLUTION_M))
-    height = int(np.ceil((y_max + MASK_MARGIN_M) / MASK_RESOLUTION_M))
-    mask = np.zeros((height, width), dtype=np.uint8)
-    shift = 4  # sub-pixel vertex precision for cv2.fillPoly
-
-    def px(ring: Any) -> np.ndarray:
-        xy = np.asarray(ring.coords)
-        pix = np.stack([xy[:, 0] / MASK_RESOLUTION_M, height - xy[:, 1] / MASK_RESOLUTION_M], 1)
-        return np.round(pix * (1 << shift)).astype(np.int32)
-
-    for poly in drivable if drivable is not None else drivable_area_polygons(road_map):
-        cv2.fillPoly(mask, [px(poly.exterior)], (255,), lineType=cv2.LINE_8, shift=shift)
-        for hole in poly.interiors:
-            cv2.fillPoly(mask, [px(hole)], (0,), lineType=cv2.LINE_8, shift=shift)
-    return mask
 
 
 def write_map(dataroot: Path, road_map: RoadMap, namespace: str, mask_token: str) -> list[Path]:

@@ -9,7 +9,7 @@ from ppad_opt.world.agent_classes import AGENT_CLASSES, sample_size
 from ppad_opt.world.idm import IdmParams
 from ppad_opt.world.pedestrians import Pedestrian, PedMode
 from ppad_opt.world.road_map import LaneKind, Road, RoadMap
-from ppad_opt.world.vehicles import Vehicle
+from ppad_opt.world.vehicle_state import Vehicle
 from ppad_opt.world.world_config import (
     DriverConfig,
     EgoExpertConfig,

@@ -14,9 +14,8 @@ from ppad_opt.world.pedestrians import GapCheck, Pedestrian, PedestrianModel
 from ppad_opt.world.population import Populator, StaticAgent, spawn_ego, spawn_near, spawn_traffic
 from ppad_opt.world.road_map import LaneKind, RoadMap
 from ppad_opt.world.scene_log import ATTRIBUTE_NAMES, AgentLog, EgoLog, SceneLog
+from ppad_opt.world.vehicle_state import TrafficView, Vehicle
 from ppad_opt.world.vehicles import (
-    TrafficView,
-    Vehicle,
     advance,
     approach,
     consider_lane_change,

@@ -4,21 +4,17 @@ The ego expert is a Vehicle too (with its own driver parameters and turn prefere
 ground-truth plan obeys exactly the rules the other traffic does.
 """
 
-from dataclasses import dataclass, field
-
 import numpy as np
 
 from ppad_opt.world.idm import (
-    IdmParams,
     idm_follow,
     idm_free,
     lane_change_offset,
     lane_change_rate,
 )
-from ppad_opt.world.junction_control import Approach, JunctionControl
-from ppad_opt.world.lane_geometry import LaneTables
-from ppad_opt.world.road_map import LaneKind, RoadMap, Turn
-from ppad_opt.world.world_config import DriverConfig
+from ppad_opt.world.junction_control import Approach
+from ppad_opt.world.road_map import LaneKind, Turn
+from ppad_opt.world.vehicle_state import TrafficView, Vehicle
 
 LOOKAHEAD_M = 80.0
 REQUEST_DISTANCE_M = 12.0  # approach a junction this close to the stop line, or
@@ -32,71 +28,6 @@ LC_CHECK_PERIOD_S = 1.0
 LONG_VEHICLE_M = 7.0  # longer vehicles are posed along the chord under their axles
 CHORD_FRACTION = 0.4  # axle points at +-0.4 L around the centre
 REPLAN_AFTER_S = 6.0  # give up a mandatory lane change after waiting this long
-
-
-@dataclass
-class Vehicle:
-    """A vehicle on the lane graph; (lane, s, d) is the box centre, d left of the lane centre."""
-
-    id: int
-    category: str
-    size_wlh: np.ndarray
-    lane: int
-    s: float
-    v: float
-    idm: IdmParams
-    speed_factor: float
-    turn_probs: tuple[float, float, float]
-    driver: DriverConfig
-    is_ego: bool = False
-    a: float = 0.0
-    d: float = 0.0
-    d_rate: float = 0.0
-    route: list[int] = field(default_factory=list)
-    required_lane: int = -1
-    junction: int = -1
-    lc_target: int = -1
-    lc_source: int = -1
-    lc_sign: int = 0
-    lc_progress: float = 0.0
-    lc_switched: bool = False
-    lc_timer: float = 0.0
-    wait_s: float = 0.0
-    stopped_s: float = 0.0  # time continuously at standstill [s]
-    prev_lane: int = -1  # the lane before the current one
-
-    @property
-    def length(self) -> float:
-        return float(self.size_wlh[1])
-
-    @property
-    def in_lane_change(self) -> bool:
-        return self.lc_target >= 0
-
-
-@dataclass
-class TrafficView:
-    """What a driver perceives this step (built once per step by the simulator).
-
-    occupants: lane -> [(s, vehicle)] sorted by s (vehicles changing lanes are on both);
-    obstacles: lane -> arc lengths of pedestrians on that lane's roadway;
-    walkers: zebra -> [(lateral offset on the road [m], walking direction +-1)] of the
-    pedestrians on it.
-    """
-
-    road_map: RoadMap
-    tables: LaneTables
-    junctions: JunctionControl
-    occupants: dict[int, list[tuple[float, Vehicle]]]
-    obstacles: dict[int, list[float]]
-    walkers: dict[int, list[tuple[float, int]]]
-    t_s: float
-    rng: np.random.Generator
-
-    def crossing_blocks(self, crossing_id: int, lane_id: int) -> bool:
-        """A pedestrian on the zebra has not yet passed this lane (by more than 1.8 m)."""
-        d_lane = self.tables.lane_offset[lane_id]
-        return any(sign * (d_lane - d) > -1.8 for d, sign in self.walkers.get(crossing_id, []))
 
 
 def plan_movement(veh: Vehicle, view: TrafficView, from_current_only: bool = False) -> None:

@@ -24,7 +24,7 @@ from ppad_opt.data import agents as ag
 from ppad_opt.data.cache import MANIFEST, open_cache
 from ppad_opt.data.ego import can_bus_vector, lidar_poses_2d
 from ppad_opt.geometry import quaternion_to_matrix, rigid_transform, yaw_to_quaternion
-from ppad_opt.plans import dataset_fingerprint
+from ppad_opt.plans.format import dataset_fingerprint
 from ppad_opt.world.presets import TINY
 
 REPO = Path(__file__).resolve().parents[2]

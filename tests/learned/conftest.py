@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from learned.train_config import TrainConfig
+from learned.training.train_config import TrainConfig
 from ppad_opt.config import load_config
 from ppad_opt.data.converter import convert
 

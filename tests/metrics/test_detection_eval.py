@@ -31,7 +31,7 @@ from ppad_opt.metrics.detection_export import (
     write_submission,
 )
 from ppad_opt.metrics.perception_eval import gt_attributes, gt_perception_records
-from ppad_opt.plans import AgentForecasts, PlanRecord
+from ppad_opt.plans.format import AgentForecasts, PlanRecord
 from ppad_opt.types import DetectionClass
 from tests.planners.tiny_cache import convert_tiny_world
 

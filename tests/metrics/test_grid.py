@@ -6,9 +6,9 @@ import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from ppad_opt.boxes import sat_overlap
 from ppad_opt.geometry import box_corners_2d
 from ppad_opt.metrics import MetricsConfig
-from ppad_opt.metrics.collision import sat_overlap
 from ppad_opt.metrics.grid import (
     footprint_cells,
     grid_hits,

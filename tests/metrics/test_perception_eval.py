@@ -19,7 +19,7 @@ from ppad_opt.metrics.perception_eval import (
     gt_perception_records,
     perception_metrics,
 )
-from ppad_opt.plans import PlanRecord
+from ppad_opt.plans.format import PlanRecord
 from ppad_opt.types import DetectionClass
 
 

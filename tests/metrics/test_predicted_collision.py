@@ -14,7 +14,7 @@ import numpy as np
 
 from ppad_opt.metrics.metrics_config import MetricsConfig
 from ppad_opt.metrics.predicted_collision import mode_headings, predicted_collisions
-from ppad_opt.plans import AgentForecasts
+from ppad_opt.plans.format import AgentForecasts
 
 CFG = MetricsConfig()
 PLAN = np.stack([np.zeros(6), 2.0 * np.arange(1, 7)], axis=1)

@@ -111,7 +111,8 @@ def test_make_planner_names_and_errors(tmp_path: Path) -> None:
 def test_planners_import_without_torch() -> None:
     code = (
         "import sys; sys.modules['torch'] = None\n"
-        "import ppad_opt.planners, ppad_opt.pipeline, ppad_opt.plans, ppad_opt.plans_validation\n"
+        "import ppad_opt.planners, ppad_opt.jobs.plan\n"
+        "import ppad_opt.plans.format, ppad_opt.plans.validation\n"
         "import ppad_opt.planners.checkpoint\n"
         "print('ok')"
     )

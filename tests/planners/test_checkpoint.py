@@ -11,10 +11,10 @@ import torch
 from ppad_opt.data.batch import Batch
 from ppad_opt.data.cache import Cache
 from ppad_opt.data.data_config import DataConfig
-from ppad_opt.pipeline import plan
+from ppad_opt.jobs.plan import plan
 from ppad_opt.planners.checkpoint import CheckpointPlanner, file_sha256
-from ppad_opt.plans import read_plans
-from ppad_opt.plans_validation import validate_plans
+from ppad_opt.plans.format import read_plans
+from ppad_opt.plans.validation import validate_plans
 from tests.planners.tiny_cache import convert_tiny_world
 
 REPO = Path(__file__).resolve().parents[2]
@@ -72,10 +72,10 @@ def test_checkpoint_planner_refuses_a_wrong_output_shape(cache: Cache, tmp_path:
 def test_trained_ego_mlp_checkpoint_plans_and_evaluates(cache: Cache, tmp_path: Path) -> None:
     """The real path: `ppad train` (20 steps of configs/train/ego_mlp_tiny.yaml) -> run
     directory -> `make_planner(checkpoint=...)` -> plans -> eval."""
-    from learned.train_config import TrainConfig
-    from learned.trainer import train
+    from learned.training.train_config import TrainConfig
+    from learned.training.trainer import train
     from ppad_opt.config import load_config
-    from ppad_opt.evaluate import evaluate
+    from ppad_opt.evaluation.evaluate import evaluate
     from ppad_opt.metrics.metrics_config import MetricsConfig
     from ppad_opt.planners import make_planner
 

@@ -10,21 +10,21 @@ import numpy as np
 import pytest
 import torch
 
-from learned.checkpoint import checkpoint_path, save_checkpoint
-from learned.models import build_model
-from learned.planner import CheckpointPlanner as LearnedPlanner
-from learned.ppad_model import PPAD
-from learned.train_config import TrainConfig
+from learned.models.build import build_model
+from learned.models.planner import CheckpointPlanner as LearnedPlanner
+from learned.models.ppad_model import PPAD
+from learned.training.checkpoint import checkpoint_path, save_checkpoint
+from learned.training.train_config import TrainConfig
 from ppad_opt.config import load_config
 from ppad_opt.data.batch import collate
 from ppad_opt.data.cache import Cache
 from ppad_opt.data.dataset import PlanningDataset
-from ppad_opt.pipeline import plan
+from ppad_opt.jobs.plan import plan
 from ppad_opt.planners.checkpoint import CheckpointPlanner
-from ppad_opt.plans import PlanRecord, read_plans
-from ppad_opt.plans_validation import validate_plans
+from ppad_opt.plans.format import PlanRecord, read_plans
+from ppad_opt.plans.validation import validate_plans
 from ppad_opt.types import Command, DetectionClass, MapClass
-from tests.learned.test_ppad_model import ORACLE, SMALL, TINY, scene_batch, small_cfg
+from tests.learned.models.test_ppad_model import ORACLE, SMALL, TINY, scene_batch, small_cfg
 from tests.planners.tiny_cache import convert_tiny_world
 
 CAMERA_DATA = ["data.data.image_size=[32,64]", "data.data.queue_length=1",

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ppad_opt.boxes import rect_corners, sat_overlap
 from ppad_opt.kinematics import MIN_SPEED_FOR_HEADING_MPS, DenseTrajectory, KinematicLimits
-from ppad_opt.metrics.collision import rect_corners, sat_overlap
 from refine import RefineConfig, RefineInput, RefineResult
 
 T_S = 0.5 * np.arange(1, 7)  # (6,) [s] waypoint times

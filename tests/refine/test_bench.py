@@ -1,4 +1,4 @@
-"""`ppad bench refine` (refine/bench.py, ppad_opt/bench.py) on the tiny world's val split.
+"""`ppad bench refine` (refine/bench.py, ppad_opt/jobs/bench.py) on the tiny world's val split.
 
 The numbers are not checked against the targets here (that is the bench's job), only that a
 run finishes, writes its JSON and CSV, reports finite numbers and prints every target.

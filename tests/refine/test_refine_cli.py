@@ -15,7 +15,7 @@ import pytest
 
 from ppad_opt.cli import main
 from ppad_opt.config import ConfigError, load_config
-from ppad_opt.plans import read_plans
+from ppad_opt.plans.format import read_plans
 from refine import RefineConfig, RefineConfigError, make_refiner
 from refine.backends.nlp_refiner import NlpRefiner
 from refine.backends.qpsolvers_backend import QpsolversRefiner
@@ -182,8 +182,8 @@ def test_plan_with_refine_writes_raw_and_refined_plans_in_one_file(cv_plans, tmp
 def test_predicted_obstacles_weigh_modes_by_the_detection_score(cv_plans):
     """P(agent) x P(mode): a 5 % detection's modes fall below agent_score_threshold."""
     from ppad_opt.data.cache import open_cache
-    from ppad_opt.plans import AgentForecasts
-    from ppad_opt.refine_pipeline import refine_input
+    from ppad_opt.jobs.refine import refine_input
+    from ppad_opt.plans.format import AgentForecasts
 
     cache, plans = cv_plans
     _, records = read_plans(plans)
@@ -207,8 +207,8 @@ def test_predicted_obstacles_weigh_modes_by_the_detection_score(cv_plans):
 def test_eval_of_refined_plans_reports_what_refinement_changed(cv_plans, tmp_path):
     """Accepted plans carry the refiner's knots; `ppad eval` re-checks them there and finds no
     kinematic violation; statuses, fallbacks, times and L2 shifts add up per sample."""
-    from ppad_opt.eval_report import format_tables
-    from ppad_opt.evaluate import evaluate
+    from ppad_opt.evaluation.evaluate import evaluate
+    from ppad_opt.evaluation.tables import format_tables
     from ppad_opt.metrics.metrics_config import MetricsConfig
 
     cache, plans = cv_plans

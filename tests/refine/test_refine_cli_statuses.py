@@ -21,7 +21,7 @@ import pytest
 from ppad_opt.cli import main
 from ppad_opt.data.cache import Cache
 from ppad_opt.metrics.refine_effect import status_kind
-from ppad_opt.plans import read_plans, write_plans
+from ppad_opt.plans.format import read_plans, write_plans
 from tests.planners.tiny_cache import convert_tiny_world
 
 

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from ppad_opt.cli import main
-from ppad_opt.plans import AgentForecasts, read_plans, write_plans
+from ppad_opt.plans.format import AgentForecasts, read_plans, write_plans
 from refine import RefineConfig, RefineInput, Refiner
 from tests.planners.tiny_cache import convert_tiny_world
 from tests.refine import scenes

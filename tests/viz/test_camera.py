@@ -15,7 +15,8 @@ from matplotlib.image import imread
 from ppad_opt.data.cache import Cache, open_cache
 from ppad_opt.types import CameraInfo
 from ppad_opt.viz.camera import draw_camera, project_ground, render_camera
-from tests.test_plans import cache, full_record  # noqa: F401  (cache is a fixture)
+from tests.planners.tiny_cache import convert_tiny_world
+from tests.plans.records import full_record
 
 # camera at the LiDAR origin looking along +y: camera x = LiDAR x, camera y (down) = -z,
 # camera z (forward) = y; f = 100 px, principal point (200, 100)
@@ -27,6 +28,11 @@ FORWARD = CameraInfo(
 )  # fmt: skip
 
 
+@pytest.fixture(scope="module")
+def cache(tiny_world: Path, tmp_path_factory: pytest.TempPathFactory) -> Cache:
+    return convert_tiny_world(tiny_world, tmp_path_factory.mktemp("camera") / "cache")
+
+
 def test_ground_points_project_as_a_pinhole_by_hand() -> None:
     # (0, 10) 2 m below: camera (0, 2, 10) -> (200, 120); (1, 10) -> (210, 120); behind -> NaN
     uv = project_ground(np.array([[0.0, 10.0], [1.0, 10.0], [0.0, -5.0]]), FORWARD, -2.0)
@@ -34,7 +40,7 @@ def test_ground_points_project_as_a_pinhole_by_hand() -> None:
     assert np.isnan(uv[2]).all()
 
 
-def test_draw_camera_draws_each_plan_and_the_marked_steps(cache: Cache) -> None:  # noqa: F811
+def test_draw_camera_draws_each_plan_and_the_marked_steps(cache: Cache) -> None:
     record = cache.record(3)
     plans = full_record(record.sample_token)
     ax = Figure().add_subplot()
@@ -47,7 +53,7 @@ def test_draw_camera_draws_each_plan_and_the_marked_steps(cache: Cache) -> None:
         draw_camera(Figure().add_subplot(), record, plans, np.zeros((9, 16)), "CAM_NOSE")
 
 
-def test_render_camera_writes_a_png_and_names_a_missing_image(cache: Cache, tmp_path) -> None:  # noqa: F811
+def test_render_camera_writes_a_png_and_names_a_missing_image(cache: Cache, tmp_path) -> None:
     record = cache.record(0)
     png = render_camera(cache, 0, full_record(record.sample_token), out_png=tmp_path / "c.png")
     assert imread(png).shape[1] >= 900

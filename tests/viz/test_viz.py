@@ -18,9 +18,9 @@ from matplotlib.figure import Figure
 from matplotlib.image import imread
 
 from ppad_opt.data.cache import Cache
-from ppad_opt.pipeline import plans_header
+from ppad_opt.jobs.plan import plans_header
 from ppad_opt.planners import GTPlanner
-from ppad_opt.plans import AgentForecasts, MapVectors, PlanRecord, PlansError, write_plans
+from ppad_opt.plans.format import AgentForecasts, MapVectors, PlanRecord, PlansError, write_plans
 from ppad_opt.types import DetectionClass, SampleRecord
 from ppad_opt.viz import (
     BevStyle,

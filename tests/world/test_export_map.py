@@ -8,13 +8,8 @@ import pytest
 from nuscenes.map_expansion.map_api import NuScenesMap
 from nuscenes.utils.map_mask import MapMask
 
-from ppad_opt.world.export_map import (
-    LAYER_KEYS,
-    MASK_MARGIN_M,
-    MASK_RESOLUTION_M,
-    map_record_token,
-    write_map,
-)
+from ppad_opt.world.drivable_area import MASK_MARGIN_M, MASK_RESOLUTION_M
+from ppad_opt.world.export_map import LAYER_KEYS, map_record_token, write_map
 from ppad_opt.world.road_gen import generate_road_map
 from ppad_opt.world.road_map import LaneKind
 from ppad_opt.world.world_config import RoadMapConfig

@@ -22,7 +22,8 @@ from ppad_opt.world.population import make_vehicle
 from ppad_opt.world.road_map import LaneKind, RoadMap
 from ppad_opt.world.scene_log import ATTRIBUTE_NAMES, SceneLog
 from ppad_opt.world.simulator import STOPPED_SPEED_MPS, Simulator
-from ppad_opt.world.vehicles import CROSSING_STOP_GAP_M, Vehicle, advance, plan_movement, pose
+from ppad_opt.world.vehicle_state import Vehicle
+from ppad_opt.world.vehicles import CROSSING_STOP_GAP_M, advance, plan_movement, pose
 from ppad_opt.world.world_config import WorldConfig
 
 SCENE_CFG = replace(

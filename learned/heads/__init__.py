@@ -1,0 +1,3 @@
+"""Detection and map heads (DETR-style queries, vector decoder), Hungarian matching and their
+losses.
+"""

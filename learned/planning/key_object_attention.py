@@ -1,0 +1,239 @@
+"""Hierarchical key-object attention (PPAD paper §3.3, Algorithm 1; used in eq. 1 and 3).
+
+Driving depends mostly on a few nearby objects, so a query (the ego, or an agent mode) attends
+to the keys (agents, map elements) inside a distance s of its current position, for each s of
+a coarse-to-fine set of ranges S = {inf, 15 m, 7.5 m}, and the results are summed:
+sum_{s in S} MHCA(query, keys, M(p_query, p_keys, s)) (eq. 1 and 3). `key_object_mask` is the
+operator M of §3.2.2 / Algorithm 1; `KeyObjectAttention` is the sum over ranges.
+
+Choices where the paper is silent:
+
+- One `nn.MultiheadAttention` per range. Algorithm 1 shows a single `layer` for one range;
+  eq. 1 sums one MHCA per range, and a separate layer per range lets each range learn what to
+  take from its scale (the "hierarchical" reading). With `ranges_m=(inf,)` the module is one
+  plain cross-attention that only masks invalid keys (the "no key-object attention" ablation,
+  Table 4 rows 2 and 4).
+- The distance of a key given as several points (a map polyline, (B, Lk, P, 2)) is the minimum
+  over its points.
+- Masks are computed under `torch.no_grad` from detached positions: they select keys and carry
+  no gradient (positions reach the loss through the predicted offsets instead).
+- A query never attends to nothing (a fully masked row gives NaN in softmax): if no valid key
+  lies within s, the row falls back to all valid keys; if a sample has no valid key at all,
+  the row attends to all keys (so the softmax is defined) and `KeyObjectAttention` returns 0
+  for that sample's queries, i.e. no information from padding.
+- Algorithm 1 expands the mask to the heads with `repeat(num_head, 1, 1)`, which mixes up the
+  (batch, head) order of `nn.MultiheadAttention` for a batch > 1; here every head of sample b
+  reads sample b's mask (`nn.MultiheadAttention`'s `repeat_interleave` order).
+- `query_pos` / `key_pos` are added to the query / key (not to the value), as in mmcv's
+  attention layers. The output has no residual and no normalisation: callers add them.
+
+Computation: the masks of all ranges come from one distance matrix in one pass
+(`key_object_masks`; a caller whose queries of several modules share the keys passes them in
+precomputed), and the R attention layers run as one batched attention with their own weights
+(`planning_blocks.summed_attention`: R x heads heads, the sum over ranges one output
+projection). That is the sum of the R `nn.MultiheadAttention` calls up to float rounding; in
+training their attention dropout is drawn in one call instead of R (same distribution).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import cast
+
+import torch
+from torch import nn
+
+from learned.planning.planning_blocks import cross_attention, summed_attention
+
+__all__ = ["KeyObjectAttention", "key_distances", "key_object_mask", "key_object_masks"]
+
+
+def _check_positions(query_xy: torch.Tensor, key_xy: torch.Tensor, key_valid: torch.Tensor) -> None:
+    if query_xy.ndim != 3 or query_xy.shape[2] != 2:
+        raise ValueError(f"query_xy must have shape (B, Lq, 2), got {tuple(query_xy.shape)}")
+    b = query_xy.shape[0]
+    if key_xy.ndim not in (3, 4) or key_xy.shape[0] != b or key_xy.shape[-1] != 2:
+        raise ValueError(
+            f"key_xy must have shape (B={b}, Lk, 2) or (B, Lk, P, 2), got {tuple(key_xy.shape)}"
+        )
+    if key_xy.shape[1] < 1 or (key_xy.ndim == 4 and key_xy.shape[2] < 1):
+        raise ValueError(f"key_xy needs at least one key (and point), got {tuple(key_xy.shape)}")
+    if key_valid.dtype != torch.bool or key_valid.shape != key_xy.shape[:2]:
+        raise ValueError(
+            f"key_valid must be bool of shape {tuple(key_xy.shape[:2])}, got "
+            f"{key_valid.dtype} {tuple(key_valid.shape)}"
+        )
+
+
+def _check_range(max_dist_m: float) -> None:
+    if not max_dist_m > 0:  # also rejects NaN
+        raise ValueError(f"key-object range must be > 0 m (inf allowed), got {max_dist_m}")
+
+
+@torch.no_grad()
+def key_distances(query_xy: torch.Tensor, key_xy: torch.Tensor) -> torch.Tensor:
+    """(B, Lq, Lk) [m] distances from each query position to each key, without gradients.
+
+    query_xy: (B, Lq, 2) [m]; key_xy: (B, Lk, 2) [m] key positions, or (B, Lk, P, 2) [m]
+    points per key, whose distance is the minimum over its P points.
+    """
+    q = query_xy.detach()
+    k = key_xy.detach()
+    if k.ndim == 3:
+        k = k[:, :, None]
+    b, lk, p, _ = k.shape
+    # exact differences (the matrix-product form of cdist loses precision near thresholds);
+    # the minimum over points on squared distances, one square root per key (cdist on 2-D
+    # points is slower than these broadcasts on a CPU)
+    kx = k[..., 0].reshape(b, 1, lk * p)
+    ky = k[..., 1].reshape(b, 1, lk * p)
+    dx = q[..., 0:1] - kx  # (B, Lq, Lk * P)
+    dy = q[..., 1:2] - ky
+    return (dx * dx + dy * dy).view(b, q.shape[1], lk, p).amin(dim=-1).sqrt()
+
+
+@torch.no_grad()
+def _masks_from_distances(
+    dist: torch.Tensor | None,
+    ranges_m: Sequence[float],
+    key_valid: torch.Tensor,
+    num_queries: int,
+) -> torch.Tensor:
+    """(B, R, Lq, Lk) bool, the mask of `key_object_mask` for each range s of ranges_m, from
+    precomputed (B, Lq, Lk) distances (None: every range is inf)."""
+    b, lk = key_valid.shape
+    invalid = ~key_valid[:, None, None, :]  # (B, 1, 1, Lk)
+    shape = (b, len(ranges_m), num_queries, lk)
+    if dist is None:
+        mask = invalid.expand(shape)
+    else:  # an inf range masks no valid key (dist > inf is False), the plain validity mask
+        limits = dist.new_tensor(ranges_m)[:, None, None]  # (R, 1, 1)
+        mask = (dist[:, None] > limits) | invalid
+        empty = mask.all(dim=-1, keepdim=True)  # nothing valid within range: all valid keys
+        mask = torch.where(empty, invalid, mask)
+    no_valid = invalid.all(dim=-1, keepdim=True)  # (B, 1, 1, 1) no valid key at all: all keys
+    return mask & ~no_valid
+
+
+@torch.no_grad()
+def key_object_mask(
+    query_xy: torch.Tensor, key_xy: torch.Tensor, max_dist_m: float, key_valid: torch.Tensor
+) -> torch.Tensor:
+    """The key-object mask M(p_query, p_keys, s) of §3.2.2: (B, Lq, Lk) bool, True = masked.
+
+    query_xy: (B, Lq, 2) [m] query positions; key_xy: (B, Lk, 2) [m] key positions or
+    (B, Lk, P, 2) [m] key points (distance = min over points); max_dist_m: s [m] (> 0, inf
+    allowed); key_valid: (B, Lk) bool. A key is masked when it is invalid or farther than s.
+    Computed without gradients from detached positions. No row is ever fully masked: a row
+    with no valid key within s is the validity mask alone; if a sample has no valid key at
+    all, its rows mask nothing (`KeyObjectAttention` then zeroes those queries' outputs).
+    """
+    return key_object_masks(query_xy, key_xy, (max_dist_m,), key_valid)[:, 0]
+
+
+@torch.no_grad()
+def key_object_masks(
+    query_xy: torch.Tensor,
+    key_xy: torch.Tensor,
+    ranges_m: Sequence[float],
+    key_valid: torch.Tensor,
+) -> torch.Tensor:
+    """(B, R, Lq, Lk) bool: `key_object_mask` for each range s of ranges_m (R ranges), from
+    one distance matrix (none when every range is inf)."""
+    _check_positions(query_xy, key_xy, key_valid)
+    if not ranges_m:
+        raise ValueError("ranges_m must name at least one range")
+    for r in ranges_m:
+        _check_range(r)
+    finite = any(not math.isinf(r) for r in ranges_m)
+    dist = key_distances(query_xy, key_xy) if finite else None
+    return _masks_from_distances(dist, ranges_m, key_valid, query_xy.shape[1])
+
+
+class KeyObjectAttention(nn.Module):
+    """sum over ranges s of MHCA_s(query, key, M(query_xy, key_xy, s)) (eq. 1 / 3).
+
+    embed_dims: C; num_heads: heads of each `nn.MultiheadAttention`; ranges_m: the distance
+    set S [m] (paper: inf, 15, 7.5), one attention layer per range; dropout: on the attention
+    weights (`nn.MultiheadAttention`'s dropout).
+    """
+
+    def __init__(
+        self,
+        embed_dims: int,
+        num_heads: int,
+        ranges_m: Sequence[float] = (math.inf, 15.0, 7.5),
+        dropout: float = 0.0,
+    ) -> None:
+        super().__init__()
+        ranges = tuple(float(r) for r in ranges_m)
+        if not ranges:
+            raise ValueError("ranges_m must name at least one range")
+        for r in ranges:
+            _check_range(r)
+        self.embed_dims = embed_dims
+        self.num_heads = num_heads
+        self.ranges_m = ranges
+        self.attentions = nn.ModuleList(
+            cross_attention(embed_dims, num_heads, dropout) for _ in ranges
+        )
+
+    def range_masks(
+        self, query_xy: torch.Tensor, key_xy: torch.Tensor, key_valid: torch.Tensor
+    ) -> torch.Tensor:
+        """(B, R, Lq, Lk) bool: `key_object_masks` for this module's ranges."""
+        return key_object_masks(query_xy, key_xy, self.ranges_m, key_valid)
+
+    def masks(
+        self, query_xy: torch.Tensor, key_xy: torch.Tensor, key_valid: torch.Tensor
+    ) -> list[torch.Tensor]:
+        """One (B, Lq, Lk) bool mask per range (`range_masks` split by range)."""
+        return list(self.range_masks(query_xy, key_xy, key_valid).unbind(dim=1))
+
+    def forward(
+        self,
+        query: torch.Tensor,
+        key: torch.Tensor,
+        query_xy: torch.Tensor,
+        key_xy: torch.Tensor,
+        key_valid: torch.Tensor,
+        query_pos: torch.Tensor | None = None,
+        key_pos: torch.Tensor | None = None,
+        masks: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """(B, Lq, C): the summed attention outputs (no residual).
+
+        query: (B, Lq, C); key: (B, Lk, C), also the value; query_xy: (B, Lq, 2) [m];
+        key_xy: (B, Lk, 2) or (B, Lk, P, 2) [m]; key_valid: (B, Lk) bool; query_pos /
+        key_pos: (B, Lq, C) / (B, Lk, C) positional embeddings added to query / key; masks:
+        `range_masks(query_xy, key_xy, key_valid)` when the caller has it already (a caller
+        whose queries share keys with another module's computes them once), else None.
+        Queries of a sample without any valid key get 0.
+        """
+        c = self.embed_dims
+        if query.ndim != 3 or query.shape[2] != c:
+            raise ValueError(f"query must have shape (B, Lq, C={c}), got {tuple(query.shape)}")
+        b, lq, _ = query.shape
+        if key.ndim != 3 or key.shape[0] != b or key.shape[2] != c:
+            raise ValueError(f"key must have shape (B={b}, Lk, C={c}), got {tuple(key.shape)}")
+        if query_xy.shape != (b, lq, 2) or key_xy.shape[:2] != key.shape[:2]:
+            raise ValueError(
+                f"query_xy must be ({b}, {lq}, 2) and key_xy ({b}, {key.shape[1]}, [P,] 2), got "
+                f"{tuple(query_xy.shape)} and {tuple(key_xy.shape)}"
+            )
+        q = query if query_pos is None else query + query_pos
+        k = key if key_pos is None else key + key_pos
+        if masks is None:
+            masks = self.range_masks(query_xy, key_xy, key_valid)  # (B, R, Lq, Lk), True = masked
+        elif masks.dtype != torch.bool or masks.shape != (b, len(self.ranges_m), lq, key.shape[1]):
+            raise ValueError(
+                f"masks must be bool of shape ({b}, {len(self.ranges_m)}, {lq}, {key.shape[1]}), "
+                f"got {masks.dtype} {tuple(masks.shape)}"
+            )
+        # sum_{s in S} MHCA_s(q, k, M(p_q, p_k, s)), the R layers in one batched attention
+        layers = cast(list[nn.MultiheadAttention], list(self.attentions))
+        dropout_p = layers[0].dropout if self.training else 0.0
+        out = summed_attention(layers, q, k, key, masks, dropout_p)
+        no_key = ~key_valid.any(dim=1)[:, None, None]  # (B, 1, 1)
+        return out.masked_fill(no_key, 0.0)

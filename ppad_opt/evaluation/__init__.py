@@ -1,0 +1,3 @@
+"""`ppad eval`: per-sample evaluation of plans against a cache, metrics.json and the console
+tables.
+"""

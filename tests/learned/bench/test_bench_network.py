@@ -1,0 +1,35 @@
+"""`ppad bench model`'s network part on tiny sizes: consistent fields, meta-device sizes."""
+
+from __future__ import annotations
+
+import pytest
+
+from learned.bench.network import activation_estimate, bench_network, format_network_bench
+from learned.training.train_config import TrainConfig
+from ppad_opt.config import load_config
+from tests.learned.models.test_ppad_model import SMALL, TINY
+
+SHAPES = ["data.data.image_size=[32,64]", "data.data.max_agents=4", "data.data.max_map_vectors=3"]
+
+
+def _cfg(*extra: str) -> TrainConfig:
+    return load_config(TINY, TrainConfig, [*SMALL, *SHAPES, *extra])
+
+
+def test_bench_fields_are_consistent() -> None:
+    small = _cfg()
+    r = bench_network(small, small, "small", "small", repeats=1, train_steps=1)
+    assert r.ratio == pytest.approx(r.forward_ms / r.one_shot_forward_ms)
+    assert r.forward_ms > 0 and r.one_shot_forward_ms > 0 and r.train_samples_per_s > 0
+    assert r.train_batch == small.data.batch_size
+    assert "ratio iterative / one-shot" in format_network_bench(r)
+
+
+def test_meta_sizes_grow_with_the_bev_and_count_parameters_exactly() -> None:
+    params, act = activation_estimate(_cfg())
+    bigger_params, bigger_act = activation_estimate(
+        _cfg("model.ppad.camera.bev.grid.bev_h=20", "model.ppad.camera.bev.grid.bev_w=12")
+    )
+    assert act > 0 and bigger_act > act
+    # a 20 x 12 BEV adds (240 - 60) queries of C = 16 and 10 + 6 position rows of C / 2 = 8
+    assert bigger_params - params == (240 - 60) * 16 + (10 + 6) * 8
