@@ -7,8 +7,10 @@
 - `converter`: `convert(...)` (`ppad convert`), configured by `convert_config.ConvertConfig`;
 - `cache` + `record_arrays`: the manifest-checked, pickle-free cache and `open_cache`; the
   manifest's checksum of itself is `manifest_checksum`;
+- `item`: a sample's model input from its records and images, as numpy (`item_arrays`,
+  `queue_frames`, `prepare_image`): the one function the Dataset and the closed loop share;
 - `dataset` + `batch` (the only modules importing torch), configured by
-  `data_config.DataConfig`: `PlanningDataset`, `collate`, `Batch`.
+  `data_config.DataConfig`: `PlanningDataset`, `make_item`, `collate`, `Batch`.
 
 Nothing is imported here, so `import ppad_opt.data.cache` pulls in neither torch nor the
 devkit's plotting dependencies through this package.

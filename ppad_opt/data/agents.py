@@ -115,15 +115,26 @@ class SceneAnnotations:
         )
 
 
+def _rotate(v: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """(N, 3) rows of v rotated by R (3, 3): out_i = (v_0 R_i0 + v_1 R_i1) + v_2 R_i2, one
+    IEEE operation at a time. Not `v @ R.T`: BLAS picks its kernel by CPU and memory layout
+    (with or without fused multiply-adds), which changed the last bit of a third of the yaws
+    between a contiguous and a strided copy of the same rows."""
+    out = np.empty(v.shape, dtype=np.float64)
+    for i in range(3):
+        out[:, i] = v[:, 0] * R[i, 0] + v[:, 1] * R[i, 1] + v[:, 2] * R[i, 2]
+    return out
+
+
 def _in_frame(
     anns: SceneAnnotations, rows: np.ndarray, lidar_from_global: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Centres (R, 3), yaws (R,) and xy velocities (R, 2) of `rows` in the given frame."""
     R, t = lidar_from_global[:3, :3], lidar_from_global[:3, 3]
-    center = anns.center[rows] @ R.T + t
-    heading = anns.heading[rows] @ R.T
+    center = _rotate(anns.center[rows], R) + t
+    heading = _rotate(anns.heading[rows], R)
     yaw = atan2(heading[:, 1], heading[:, 0])  # not np.arctan2: see stable_atan2
-    velocity = (anns.velocity[rows] @ R.T)[:, :2]
+    velocity = _rotate(anns.velocity[rows], R)[:, :2]
     return center, yaw, velocity
 
 

@@ -19,7 +19,6 @@ nothing time- or machine-dependent), `per_sample.csv` (one row per sample and pl
 from __future__ import annotations
 
 import hashlib
-import os
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -39,6 +38,7 @@ from ppad_opt.evaluation.samples import (
     per_sample_csv,
     refine_times_of,
 )
+from ppad_opt.jobs.distributed import TorchrunGroup, launched_distributed
 from ppad_opt.metrics.aggregate import PlanningAccumulator, PlanningResult
 from ppad_opt.metrics.metrics_config import MetricsConfig
 from ppad_opt.metrics.refine_effect import refine_times
@@ -104,33 +104,6 @@ class EvalResult:
 # ----------------------------------------------------------------------------- distribution
 
 
-class _Dist:
-    """The torch.distributed context of a torchrun launch (gloo group for object gathers)."""
-
-    def __init__(self) -> None:
-        import torch.distributed as dist
-
-        self.dist = dist
-        self.created = not dist.is_initialized()
-        if self.created:
-            dist.init_process_group("gloo")
-        self.group = None if dist.get_backend() == "gloo" else dist.new_group(backend="gloo")
-        self.rank = dist.get_rank()
-        self.world_size = dist.get_world_size()
-
-    def gather(self, local: list[SampleEval]) -> list[SampleEval]:
-        parts: list[Any] = [None] * self.world_size
-        self.dist.all_gather_object(parts, local, group=self.group)
-        return [s for part in parts for s in part]
-
-    def barrier(self) -> None:
-        self.dist.barrier(group=self.group)
-
-    def close(self) -> None:
-        if self.created:
-            self.dist.destroy_process_group()
-
-
 def _perception(cache: Cache, validation: ValidationReport, out_dir: Path) -> Any:
     """Table 3's detection / map / motion scores of the validated records, or None when they
     carry no perception (`perception_eval`; the devkit, imported only then, writes its files
@@ -142,10 +115,6 @@ def _perception(cache: Cache, validation: ValidationReport, out_dir: Path) -> An
 
     pairs = list(zip(validation.indices, records, strict=True))
     return perception_metrics(cache, pairs, out_dir / "perception")
-
-
-def _launched_distributed() -> bool:
-    return int(os.environ.get("WORLD_SIZE", "1")) > 1
 
 
 # ----------------------------------------------------------------------------- evaluate
@@ -178,7 +147,7 @@ def evaluate(
             validation.problems,
         )
     t_dist = time.perf_counter()
-    dist = _Dist() if _launched_distributed() else None
+    dist = TorchrunGroup() if launched_distributed() else None
     dist_init_s = time.perf_counter() - t_dist
     rank, world = (dist.rank, dist.world_size) if dist else (0, 1)
     try:

@@ -2,6 +2,9 @@
 
 `ppad bench refine`: the refine layer against bare OSQP, qpsolvers and ipopt (refine/bench.py).
 
+`ppad bench closedloop`: CPU seconds per simulated second of each planner kind in the closed
+loop (ppad_opt/closedloop/bench.py).
+
 `ppad bench model`: the learned network (learned/bench/attention.py, learned/bench/network.py):
 deformable attention through `grid_sample` against its per-point loop reference, the `tiny`
 network's latency (iterative / one-shot) and training rate, the `paper` network's size.
@@ -34,6 +37,7 @@ BENCH_OUTPUTS = {  # benchmark -> (files, folders) it writes under --out
     "eval": (("bench_eval.json", "cv.jsonl"), ("eval",)),
     "refine": (("bench_refine.json", "bench_refine_samples.csv"), ()),
     "model": (("bench_model.json",), ()),
+    "closedloop": (("bench_closedloop.json",), ()),
 }
 
 
@@ -195,6 +199,14 @@ def run_bench(what: str, out: Path, args: argparse.Namespace) -> int:
         return 0
     if what == "model":
         return _bench_model(out)
+    if what == "closedloop":
+        from ppad_opt.closedloop.bench import bench_closedloop, format_closedloop_bench
+
+        scenes = getattr(args, "scenes", None)
+        result = bench_closedloop(out, scenes or 2, getattr(args, "cpu", None))
+        print(format_closedloop_bench(result))
+        print(f"results: {out / 'bench_closedloop.json'}")
+        return 0
     if what == "eval":
         res = bench_eval_all(out, args.data, EVAL_TARGET_SAMPLES if samples is None else samples)
         target = EVAL_TARGET_SECONDS * res["samples"] / EVAL_TARGET_SAMPLES

@@ -17,15 +17,17 @@ __all__ = ["add_bench_parser", "cmd_bench"]
 def add_bench_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the `bench` subcommand (handler `cmd_bench` in `func`)."""
     p = subparsers.add_parser("bench", help="benchmarks, printed as ratios against named baselines")
-    p.add_argument("what", choices=["data", "eval", "model", "refine"])
+    p.add_argument("what", choices=["closedloop", "data", "eval", "model", "refine"])
     p.add_argument("--out", default="out/bench", help="results folder (bench caches are reused)")
     p.add_argument("--overwrite", action="store_true", help="replace this benchmark's results")
     p.add_argument("--scenes", type=int_at_least(1), default=2,
-                   help="data: demo-size scenes to generate")  # fmt: skip
+                   help="data: demo-size scenes; closedloop: demo val scenarios")  # fmt: skip
     p.add_argument("--data", type=Path, help="eval/refine: a cache (default: bench preset's val)")
     p.add_argument("--samples", type=int_at_least(1),
                    help="eval: records to score (6019); refine: plans (300)")  # fmt: skip
-    p.add_argument("--cpu", type=int_at_least(0), help="refine: pin the process to this core")
+    p.add_argument(
+        "--cpu", type=int_at_least(0), help="refine, closedloop: pin the process to this core"
+    )
     p.add_argument("--nlp-samples", type=int_at_least(0), default=10,
                    help="refine: bicycle NLP on the first N")  # fmt: skip
     p.set_defaults(func=cmd_bench)

@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ppad_opt.plans.format import AgentForecasts, MapVectors, PlanFlags, PlanRecord, Producer
-from ppad_opt.types import Command
+from ppad_opt.types import Command, SampleRecord
 
 if TYPE_CHECKING:
     from ppad_opt.data.cache import Cache
@@ -111,21 +111,38 @@ class CheckpointPlanner:
         dataset = PlanningDataset(cache, self.data_config, indices=list(indices))
         loader = DataLoader(dataset, batch_size=self.batch_size, shuffle=False, collate_fn=collate)
         for batch in loader:
-            plans, preds = self._forward(batch)
-            commands = batch.command.tolist()
-            agents = vectors = None
-            if preds is not None:
-                agents, vectors = _numpy_fields(preds.agents), _numpy_fields(preds.map)
-            for b, token in enumerate(batch.sample_token):
-                command = Command(int(commands[b]))
-                yield PlanRecord(
-                    sample_token=token,
-                    command=command,
-                    ego_plan=plans[b, command].copy(),
-                    ego_plans_per_command=plans[b].copy(),
-                    agent_forecasts=None if agents is None else _forecasts(agents, b),
-                    map_vectors=None if vectors is None else _map_vectors(vectors, b),
-                )
+            yield from self._records(batch)
+
+    def plan_frames(
+        self, frames: Sequence[SampleRecord], queue_valid: np.ndarray, images: np.ndarray | None
+    ) -> PlanRecord:
+        """The plan of one live sample (the closed loop): `frames` (Q + 1,) oldest first with
+        their validity, `images` (Q + 1, 6, 3, H, W) prepared as the Dataset prepares them (None
+        without cameras), through the Dataset's own `make_item`."""
+        from ppad_opt.data.batch import collate
+        from ppad_opt.data.dataset import make_item
+
+        batch = collate([make_item(frames, queue_valid, self.data_config, images)])
+        return next(self._records(batch))
+
+    def _records(self, batch: Any) -> Iterator[PlanRecord]:
+        """One PlanRecord per sample of a batch (the plan of its command, all three plans,
+        and the network's agents and map where it has them)."""
+        plans, preds = self._forward(batch)
+        commands = batch.command.tolist()
+        agents = vectors = None
+        if preds is not None:
+            agents, vectors = _numpy_fields(preds.agents), _numpy_fields(preds.map)
+        for b, token in enumerate(batch.sample_token):
+            command = Command(int(commands[b]))
+            yield PlanRecord(
+                sample_token=token,
+                command=command,
+                ego_plan=plans[b, command].copy(),
+                ego_plans_per_command=plans[b].copy(),
+                agent_forecasts=None if agents is None else _forecasts(agents, b),
+                map_vectors=None if vectors is None else _map_vectors(vectors, b),
+            )
 
 
 _AGENT_FIELDS = ("center", "size_wlh", "yaw", "velocity", "label", "score", "valid",

@@ -2,6 +2,11 @@
 
     ppad viz --data CACHE [--plans PLANS.jsonl] (--sample TOKEN | --index I | --scene NAME)
              --out DIR [--mp4] [--camera] [--overwrite] [--no-progress]
+    ppad viz --closedloop RUN --scene SCENARIO [--variant raw|refined] [--every 5]
+             --out DIR [--mp4] [--overwrite]
+
+The second form draws a closed-loop run (`ppad closedloop --out RUN`): the frames of one driven
+scenario (`ppad_opt.viz.closedloop_frames`).
 
 --out is a folder that may hold other pictures; a PNG (or mp4) that this run would write and
 that exists already is refused before anything is drawn, unless --overwrite.
@@ -21,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ppad_opt.data.cache import Cache, open_cache
-from ppad_opt.jobs.checks import OVERWRITE_HELP, input_file, output
+from ppad_opt.jobs.checks import OVERWRITE_HELP, input_file, int_at_least, output
 from ppad_opt.plans.format import PlanRecord, read_plans
 from ppad_opt.plans.validation import validate_plans
 from ppad_opt.viz.camera import render_camera
@@ -38,7 +43,9 @@ __all__ = ["add_viz_parser", "run_viz"]
 
 USAGE = (
     "ppad viz --data CACHE [--plans PLANS.jsonl] (--sample TOKEN | --index I | --scene NAME) "
-    "--out DIR [--mp4] [--camera] [--overwrite] [--no-progress]"
+    "--out DIR [--mp4] [--camera] [--overwrite] [--no-progress]\n"
+    "       ppad viz --closedloop RUN --scene SCENARIO [--variant raw|refined] [--every 5] "
+    "--out DIR [--mp4] [--overwrite]"
 )
 
 
@@ -47,12 +54,29 @@ def add_viz_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParse
     p = subparsers.add_parser(
         "viz", help="bird's-eye-view PNGs of a sample or a scene (and an mp4)", usage=USAGE
     )
-    p.add_argument("--data", required=True, help="a cache written by ppad convert")
+    p.add_argument("--data", help="a cache written by ppad convert")
+    p.add_argument("--closedloop", metavar="RUN", help="a `ppad closedloop` output folder")
+    p.add_argument(
+        "--variant",
+        choices=["raw", "refined"],
+        default="raw",
+        help="--closedloop: which variant's drive",
+    )
+    p.add_argument(
+        "--every",
+        type=int_at_least(1),
+        default=5,
+        help="--closedloop: one frame every N 0.1 s steps (5: 2 Hz)",
+    )
     p.add_argument("--plans", help="a plans file of that cache (plans, forecasts, map, marks)")
     which = p.add_mutually_exclusive_group(required=True)
     which.add_argument("--sample", metavar="TOKEN", help="one sample, by token")
     which.add_argument("--index", type=int, metavar="I", help="one sample, by cache index")
-    which.add_argument("--scene", metavar="NAME", help="every sample of a scene, in frame order")
+    which.add_argument(
+        "--scene",
+        metavar="NAME",
+        help="every sample of a scene, in frame order (--closedloop: a scenario)",
+    )
     p.add_argument("--out", required=True, help="directory for the PNGs (and the mp4)")
     p.add_argument("--mp4", action="store_true", help="--scene: also an mp4 (needs ffmpeg)")
     p.add_argument("--camera", action="store_true",
@@ -98,6 +122,10 @@ def _targets(args: argparse.Namespace, cache: Cache, out: Path) -> tuple[list[in
 
 def run_viz(args: argparse.Namespace) -> int:
     """Render what `args` asks for (module docstring), print where it went; returns 0."""
+    if args.closedloop is not None:
+        return _run_closedloop_viz(args)
+    if args.data is None:
+        raise ValueError("give --data CACHE (or --closedloop RUN)")
     if args.mp4 and args.scene is None:
         raise ValueError("--mp4 needs --scene (an mp4 of one frame is not a video)")
     if args.plans:
@@ -133,4 +161,33 @@ def run_viz(args: argparse.Namespace) -> int:
         cam = render_camera(cache, index, plan, out_png=png.with_name(png.stem + "_cam.png"),
                             marks=marks)  # fmt: skip
         print(f"wrote {cam}")
+    return 0
+
+
+def _run_closedloop_viz(args: argparse.Namespace) -> int:
+    from ppad_opt.viz.closedloop_frames import closedloop_frame_paths, render_closedloop
+
+    if args.scene is None or args.data is not None or args.plans is not None:
+        raise ValueError("--closedloop RUN takes --scene SCENARIO and no --data / --plans")
+    out = output(args.out, True, kind="dir", inputs={"--closedloop": args.closedloop})
+    npz = Path(args.closedloop) / "trajectories" / f"{args.scene}_{args.variant}.npz"
+    if npz.is_file():
+        with np.load(npz) as z:
+            steps = range(0, len(z["ego_xy"]), args.every)
+        for f in closedloop_frame_paths(out, args.scene, args.variant, steps):
+            output(f, args.overwrite, inputs={"--closedloop": args.closedloop})
+    res = render_closedloop(
+        args.closedloop,
+        args.scene,
+        args.variant,
+        out,
+        mp4=args.mp4,
+        every=args.every,
+        progress=not args.no_progress,
+    )
+    print(f"wrote {len(res.frames)} frame(s) of {args.scene} ({args.variant}) to {out}")
+    if res.mp4 is not None:
+        print(f"wrote {res.mp4}")
+    elif res.message:
+        print(res.message)
     return 0

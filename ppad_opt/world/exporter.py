@@ -44,7 +44,7 @@ from ppad_opt.world.scene_log import SceneLog
 from ppad_opt.world.sensor_rig import BoxSet, LidarScan, SensorRig
 from ppad_opt.world.world_config import SensorConfig
 
-__all__ = ["PROVENANCE_FILE", "SUPPORTED_VERSIONS", "export_dataroot"]
+__all__ = ["PROVENANCE_FILE", "SUPPORTED_VERSIONS", "encode_jpeg", "export_dataroot"]
 
 SUPPORTED_VERSIONS: tuple[str, ...] = ("v1.0-mini", "v1.0-trainval")
 PROVENANCE_FILE = "ppad_world.json"
@@ -90,7 +90,8 @@ def _validate(
         validate_scene(s)
 
 
-def _jpeg(image: np.ndarray, channel: str, cfg: SensorConfig) -> bytes:
+def encode_jpeg(image: np.ndarray, channel: str, cfg: SensorConfig) -> bytes:
+    """The JPEG file of one (H, W, 3) uint8 BGR camera image at `cfg.jpeg_quality`."""
     shape = (cfg.image_height, cfg.image_width, 3)
     if image.shape != shape or image.dtype != np.uint8:
         raise ValueError(
@@ -144,7 +145,7 @@ def _capture_scene(
             if missing:
                 raise ValueError(f"{scene.name} step {step}: renderer returned no {missing}")
             for channel in channels:
-                files[sensor_filename(logfile, channel, ts, True)] = _jpeg(
+                files[sensor_filename(logfile, channel, ts, True)] = encode_jpeg(
                     images[channel], channel, cfg
                 )
         scan = lidar.scan(ego_xy, ego_yaw, boxes)

@@ -49,6 +49,7 @@ class Pedestrian:
     exit_forward: bool = True
     jaywalk_checked: bool = False
     xy: np.ndarray | None = None  # position after the last step (cache)
+    rng: np.random.Generator | None = None  # its own stream (closed loop), else the model's
 
 
 class PedestrianModel:
@@ -136,12 +137,11 @@ class PedestrianModel:
         ped.s = self.road_map.ped_edges[ped.edge].path.length
         node = self._reached_node(ped)
         options = [e for e in self.edges_at.get(node, []) if e != ped.edge] or [ped.edge]
-        ped.next_edge = options[int(self.rng.integers(len(options)))]
+        rng = ped.rng if ped.rng is not None else self.rng
+        ped.next_edge = options[int(rng.integers(len(options)))]
         ped.mode = PedMode.WAIT
         ped.wait_s = (
-            float(self.rng.uniform(1.0, 6.0))
-            if self.rng.random() < self.cfg.pedestrian_wait_prob
-            else 0.0
+            float(rng.uniform(1.0, 6.0)) if rng.random() < self.cfg.pedestrian_wait_prob else 0.0
         )
 
     def _maybe_jaywalk(self, ped: Pedestrian, gap_ok: GapCheck) -> None:
@@ -152,7 +152,8 @@ class PedestrianModel:
         if ped.s < 0.4 * edge.path.length:
             return
         ped.jaywalk_checked = True
-        if self.rng.random() >= self.cfg.jaywalk_prob:
+        rng = ped.rng if ped.rng is not None else self.rng
+        if rng.random() >= self.cfg.jaywalk_prob:
             return
         here = self.position(ped)
         if not gap_ok(edge.road_id, -1, here):
@@ -180,6 +181,6 @@ class PedestrianModel:
         )
         ped.exit_edge = target.id
         ped.exit_s = float(target.path.project(far[None])[0][0])
-        ped.exit_forward = bool(self.rng.random() < 0.5)
+        ped.exit_forward = bool(rng.random() < 0.5)
         if not ped.exit_forward:
             ped.exit_s = target.path.length - ped.exit_s

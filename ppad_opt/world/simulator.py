@@ -3,11 +3,21 @@
 Each step builds one shared view (lane occupancy, pedestrians on carriageways, busy zebras,
 junction grants), lets every driver decide on that snapshot, then moves everyone, so the
 result does not depend on update order. The ego expert is one of the vehicles.
+
+Two opt-in modes serve the closed loop (`ppad_opt.closedloop`) and leave the worlds that
+`ppad world` writes unchanged: `use_agent_streams` gives every agent its own random stream, so
+two runs that differ only in the ego's behaviour draw the same decisions for every agent; and
+`drive_ego_externally` hands the ego to the caller, who places it every step
+(`ExternalEgo.place`) while the others react to its footprint.
 """
+
+from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 
 from ppad_opt.world.agent_classes import is_cycle
+from ppad_opt.world.external_ego import ExternalEgo, LaneLocator
 from ppad_opt.world.junction_control import Approach, JunctionControl
 from ppad_opt.world.lane_geometry import LaneTables
 from ppad_opt.world.pedestrians import GapCheck, Pedestrian, PedestrianModel
@@ -64,6 +74,7 @@ class Simulator:
         self.vehicles += spawn_traffic(road_map, traffic, self.vehicles, rng, len(self.vehicles))
         self.peds: list[Pedestrian] = pop.pedestrians(first_id=0)
         self.ped_model = PedestrianModel(road_map, traffic, rng)
+        self.external: ExternalEgo | None = None
         view = self._view()
         for veh in self.vehicles:
             plan_movement(veh, view)
@@ -71,16 +82,43 @@ class Simulator:
             if veh.idm.desired_speed_mps > 0:
                 veh.v = min(veh.v, veh.idm.desired_speed_mps)
 
+    # ------------------------------------------------------------------ closed-loop modes
+    def use_agent_streams(self, key: Sequence[int]) -> None:
+        """From now on every vehicle and pedestrian draws from its own stream
+        `[*key, 0, vehicle id + 1]` / `[*key, 1, pedestrian id]` instead of the shared one."""
+        for veh in self.vehicles:
+            veh.rng = np.random.default_rng([*key, 0, veh.id + 1])  # the ego is -1
+        for ped in self.peds:
+            ped.rng = np.random.default_rng([*key, 1, ped.id])
+
+    def drive_ego_externally(self, route: Sequence[int]) -> ExternalEgo:
+        """Stop driving the ego: the caller places it before every `step` (see ExternalEgo).
+        route: the expert route's lanes, preferred when matching the ego to lanes."""
+        self.external = ExternalEgo(LaneLocator(self.road_map, self.tables), self.ego, route)
+        x, y, yaw = pose(self.ego, self._view())
+        self.external.place(np.array([x, y]), yaw, self.ego.v, self.ego.a)
+        return self.external
+
+    def ego_pose(self) -> tuple[float, float, float]:
+        """(x, y, yaw) of the ego's box centre [m, rad]."""
+        if self.external is not None:
+            return self.external.pose()
+        return pose(self.ego, self._view())
+
     # ------------------------------------------------------------------ per-step view
     def _view(self) -> TrafficView:
         occupants: dict[int, list[tuple[float, Vehicle]]] = {}
         geom = self.tables.geom
         for veh in self.vehicles:
+            if veh.external:
+                continue  # its footprint's proxies stand in for it
             occupants.setdefault(veh.lane, []).append((veh.s, veh))
             other = lane_change_other_lane(veh)
             if other >= 0:
                 s_other = veh.s * geom[other].length / geom[veh.lane].length
                 occupants.setdefault(other, []).append((s_other, veh))
+        for proxy in self.external.proxies if self.external is not None else []:
+            occupants.setdefault(proxy.lane, []).append((proxy.s, proxy))
         for lst in occupants.values():
             lst.sort(key=lambda item: item[0])
         obstacles: dict[int, list[float]] = {}
@@ -199,15 +237,18 @@ class Simulator:
                 inside.setdefault(lane.intersection_id, []).append(lane.id)
             else:
                 app = approach(veh, view, self.dt)
+                if app is not None and veh.external:
+                    app = replace(app, committed=False)  # passage only by the junction's rule
                 if app is not None:
                     approaching.setdefault(veh.junction, []).append(app)
         self.junctions.update(approaching, inside, self._exit_room(view, inside), self.t_s)
-        for veh in self.vehicles:
+        driven = [veh for veh in self.vehicles if not veh.external]
+        for veh in driven:
             consider_lane_change(veh, view, self.dt)
-        for veh in self.vehicles:
+        for veh in driven:
             veh.a = decide_accel(veh, view)
         paths = {id(v): path_ahead(v, view) for v in self.vehicles}
-        for veh in self.vehicles:
+        for veh in driven:
             advance(veh, view, self.dt)
         self.ped_model.step(self.peds, self.dt, self._gap_check(paths))
         self.t_s += self.dt
@@ -217,14 +258,14 @@ class Simulator:
         while self.t_s < -1e-9:
             self.step()
         n = round(self.cfg.scene_duration_s / self.dt)
-        rec = _Recorder(n, len(self.vehicles) - 1, self.statics, self.peds)
+        rec = SceneRecorder(n, len(self.vehicles) - 1, self.statics, self.peds)
         for k in range(n):
             rec.record(k, self)
             self.step()
         return rec.scene_log(self, name, t0_us)
 
 
-class _Recorder:
+class SceneRecorder:
     """Accumulates per-step states into SceneLog arrays."""
 
     def __init__(
@@ -245,7 +286,7 @@ class _Recorder:
             view = view or TrafficView(
                 sim.road_map, sim.tables, sim.junctions, {}, {}, {}, sim.t_s, sim.rng
             )
-            x, y, yaw = pose(veh, view)
+            x, y, yaw = sim.external.pose() if veh.external and sim.external else pose(veh, view)
             if veh.is_ego:
                 self.ego[k] = (x, y, yaw, veh.v)
                 continue

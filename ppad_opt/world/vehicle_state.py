@@ -46,10 +46,16 @@ class Vehicle:
     wait_s: float = 0.0
     stopped_s: float = 0.0  # time continuously at standstill [s]
     prev_lane: int = -1  # the lane before the current one
+    external: bool = False  # moved by the closed loop, not by its driver (`external_ego`)
+    rng: np.random.Generator | None = None  # its own stream (closed loop), else the shared one
 
     @property
     def length(self) -> float:
         return float(self.size_wlh[1])
+
+    @property
+    def width(self) -> float:
+        return float(self.size_wlh[0])
 
     @property
     def in_lane_change(self) -> bool:

@@ -46,12 +46,13 @@ def plan_movement(veh: Vehicle, view: TrafficView, from_current_only: bool = Fal
     turns = sorted(by_turn)
     p = np.array([veh.turn_probs[t] for t in turns], dtype=float)
     p = p / p.sum() if p.sum() > 0 else np.full(len(turns), 1.0 / len(turns))
-    turn = turns[int(view.rng.choice(len(turns), p=p))]
+    rng = veh.rng if veh.rng is not None else view.rng
+    turn = turns[int(rng.choice(len(turns), p=p))]
     cands = by_turn[turn]
     own = [c for c in cands if lanes[c].predecessors[0] == veh.lane]
-    if own and view.rng.random() < veh.driver.keep_lane_prob:
+    if own and rng.random() < veh.driver.keep_lane_prob:
         cands = own  # else any lane offering the manoeuvre: a lane change on the way
-    conn = cands[int(view.rng.integers(len(cands)))]
+    conn = cands[int(rng.integers(len(cands)))]
     veh.route = [conn, lanes[conn].successors[0]]
     veh.required_lane = lanes[conn].predecessors[0]
     veh.junction = lanes[conn].intersection_id
@@ -295,7 +296,7 @@ def approach(veh: Vehicle, view: TrafficView, dt: float) -> Approach | None:
     if lanes[veh.lane].kind is not LaneKind.ROAD or veh.junction < 0:
         return None
     if veh.lane != veh.required_lane:
-        if veh.v < 0.5:
+        if veh.v < 0.5 and not veh.external:
             veh.wait_s += dt
             if veh.wait_s > REPLAN_AFTER_S:
                 plan_movement(veh, view, from_current_only=True)

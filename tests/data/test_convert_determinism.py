@@ -76,9 +76,12 @@ def _libm_yaw(y: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 
 def _agent_yaws(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """agent_boxes yaw vs libm atan2 of each box's length axis rotated into the frame."""
+    """agent_boxes yaw vs libm atan2 of each box's length axis rotated into the frame (the
+    rotation in Python floats, one operation at a time, in the converter's order)."""
     anns, frame = _annotations(100, rng), _frame(rng)
-    heading = anns.heading @ frame[:3, :3].T
+    R = frame[:3, :3].tolist()
+    heading = np.array([[(h[0] * r[0] + h[1] * r[1]) + h[2] * r[2] for r in R]
+                        for h in anns.heading.tolist()])  # fmt: skip
     got = ag.agent_boxes(anns, anns.rows_of_keyframe[0], frame).yaw_rad
     return got, _libm_yaw(heading[:, 1], heading[:, 0])
 

@@ -10,11 +10,10 @@ import numpy as np
 import pytest
 import torch
 
-from learned.models.build import build_model
 from learned.models.planner import CheckpointPlanner as LearnedPlanner
 from learned.models.ppad_model import PPAD
-from learned.training.checkpoint import checkpoint_path, save_checkpoint
 from learned.training.train_config import TrainConfig
+from learned.training.untrained import untrained_checkpoint as untrained_checkpoint_of
 from ppad_opt.config import load_config
 from ppad_opt.data.batch import collate
 from ppad_opt.data.cache import Cache
@@ -40,14 +39,7 @@ def val_cache(tiny_world: Path, tmp_path_factory: pytest.TempPathFactory) -> Cac
 def untrained_checkpoint(config: Path, out: Path, *overrides: str) -> Path:
     """A checkpoint file of a freshly initialised (seed 0) SMALL PPAD from `config`."""
     cfg = load_config(config, TrainConfig, [*SMALL, f"output_dir={out}", *overrides])
-    torch.manual_seed(0)
-    model = build_model(cfg.model)
-    opt = torch.optim.SGD(model.parameters(), lr=0.0)
-    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda _: 1.0)
-    return save_checkpoint(
-        checkpoint_path(out, 0), model=model, optimizer=opt, scheduler=sched, cfg=cfg, step=0,
-        epoch=0, step_in_epoch=0, rng=[{}], nonfinite_steps=0, metrics={},
-    ).path  # fmt: skip
+    return untrained_checkpoint_of(cfg, out)
 
 
 def plan_and_check(
