@@ -227,3 +227,21 @@ def test_ego_standing_on_a_zebra_keeps_pedestrians_off_it() -> None:
         view = sim._view()
         paths = {id(v): path_ahead(v, view) for v in sim.vehicles}
         assert sim._gap_check(paths)(road_id, zebra.crossing_id, kerb) is allowed, where
+
+
+def test_ego_beside_a_car_is_no_gap_for_its_lane_change() -> None:
+    """ego_in_the_gap: the ego drives 1 m ahead of a car astride the line to the neighbour
+    lane, its centre 2.5 cm on the car's own lane: by lane membership it is only in the car's
+    lane, yet the car may not change into the neighbour lane (MOBIL safety finds the ego's
+    proxy there); with the ego 60 m further on, it may."""
+    from ppad_opt.world.vehicles import _safe_to_change
+
+    sim = _bare()
+    curb, left = _two_lane_road(sim)
+    veh = _follower(sim, curb, 20.0, 8.0)
+    width = sim.road_map.lanes[left].width_m
+    for s, allowed in ((21.0, False), (80.0, True)):
+        x, y, yaw = sim.tables.geom[left].pose(s, -(width / 2 + sim.ego.width / 2 - 0.9))
+        ext = sim.drive_ego_externally(route=[])
+        ext.place(np.array([x, y]), yaw, 8.0, 0.0)
+        assert _safe_to_change(veh, left, sim._view()) is allowed, s
