@@ -24,6 +24,7 @@ tracker: # nuPlan's LQR tracker
   stopping_proportional_gain: 0.5 # [1/s] P gain below the stopping speed
   stopping_velocity: 0.2 # [m/s] the stopping controller takes over below this
   steer_delay_compensation: true # divide the rate by the bicycle's steering lag (off: nuPlan's)
+  knot_speed_gain_per_s: 1.0 # [1/s] speed feedback on knot references (refined plans), acceleration fed forward
 metrics: # thresholds of the closed-loop metrics (ppad_opt/closedloop/metrics/)
   stopped_speed_mps: 0.05 # [m/s] ego / agent counted as stopped (nuPlan 5e-2)
   agent_behind_deg: 150.0 # [deg] agent centre this far off the ego heading: behind

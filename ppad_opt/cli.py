@@ -183,25 +183,6 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return run_demo(Path(args.out), seed=args.seed, overwrite=args.overwrite)
 
 
-def cmd_report(args: argparse.Namespace) -> int:
-    from ppad_opt.evaluation.tables import format_tables
-    from ppad_opt.metrics.metrics_config import MetricsConfig
-    from ppad_opt.report import build_report
-
-    plans = input_file(args.plans, "--plans", "a plans file (JSON Lines)")
-    inputs = {"--plans": plans, "--data": args.data, "--config": args.config}
-    out = output(args.out, args.overwrite, kind="dir", inputs=inputs)
-    cfg = load_config(args.config, MetricsConfig) if args.config else MetricsConfig()
-    with naming_plans(plans):
-        res = build_report(
-            args.data, plans, out, cfg, worst=args.worst, skip_invalid=args.skip_invalid
-        )
-    print(format_tables(res.evaluation))
-    print(f"report: {res.html} (also {res.markdown.name}, {res.samples_csv.name}, "
-          f"{len(res.images)} PNGs in {res.out_dir})")  # fmt: skip
-    return 0
-
-
 def cmd_export(args: argparse.Namespace) -> int:
     from learned.training.checkpoint import latest_checkpoint
     from learned.training.export import export_checkpoint
@@ -253,7 +234,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("plan", help="write a plans file (JSON Lines) for every sample of a cache")
     p.add_argument("--data", required=True, help="a cache written by ppad convert")
     who = p.add_mutually_exclusive_group()
-    who.add_argument("--planner", help="gt | constant-velocity | go-straight")
+    who.add_argument("--planner", help="gt | constant-velocity | go-straight | pdm-closed")
     who.add_argument("--checkpoint", help="a checkpoint (.pt) or training run directory")
     p.add_argument("--device", default="cpu")
     p.add_argument("--out", required=True, help="plans file to write")
@@ -323,16 +304,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="regenerate everything")
     p.set_defaults(func=cmd_demo)
 
-    p = sub.add_parser("report", help="the constraint-violation report, raw vs refined")
-    p.add_argument("--data", required=True, help="the cache the plans were made on")
-    p.add_argument("--plans", required=True, help="a plans file (raw, or raw + refined)")
-    p.add_argument("--out", required=True, help="report folder (CSV, Markdown, HTML, PNGs)")
-    p.add_argument("--config", help="a MetricsConfig YAML (default: configs/metrics.yaml)")
-    p.add_argument("--worst", type=int_at_least(0), default=6,
-                   help="BEV pictures of the N worst samples")  # fmt: skip
-    p.add_argument("--overwrite", action="store_true", help="replace an existing report folder")
-    p.add_argument("--skip-invalid", action="store_true", help="drop and count bad samples")
-    p.set_defaults(func=cmd_report)
+    from ppad_opt.report.cli_report import add_report_parser
+
+    add_report_parser(sub)
 
     from ppad_opt.viz.cli_viz import add_viz_parser  # matplotlib is imported when it runs
 

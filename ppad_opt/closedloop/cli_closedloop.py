@@ -33,7 +33,7 @@ def add_closedloop_parser(
     p.add_argument("--world-preset", required=True, choices=["tiny", "demo", "bench"])
     p.add_argument("--seed", type=int_at_least(0), default=0)
     who = p.add_mutually_exclusive_group(required=True)
-    who.add_argument("--planner", help="expert | constant-velocity | go-straight")
+    who.add_argument("--planner", help="expert | pdm-closed | constant-velocity | go-straight")
     who.add_argument("--checkpoint", help="a checkpoint (.pt) or training run directory")
     p.add_argument(
         "--non-reactive",

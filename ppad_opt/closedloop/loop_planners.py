@@ -11,6 +11,7 @@ into the model's input with the Dataset's own function.
 | `expert` | the recorded expert's future positions (the reference run) | the future (privileged) |
 | `constant-velocity` | the current velocity held for 3 s | ego status |
 | `go-straight` | straight ahead at the current speed | ego speed |
+| `pdm-closed` | PDM-Closed's best IDM proposal along the route | GT agents (privileged) |
 | checkpoint (`ego-mlp`, PPAD) | the network's plan for the route's command | its inputs |
 """
 
@@ -27,10 +28,11 @@ from ppad_opt.data.data_config import DataConfig
 from ppad_opt.planners.constant_velocity import ConstantVelocityPlanner
 from ppad_opt.planners.go_straight import GoStraightPlanner
 from ppad_opt.planners.gt import GTPlanner
+from ppad_opt.planners.pdm_closed import PdmClosedPlanner
 from ppad_opt.plans.format import PlanRecord
 from ppad_opt.types import SampleRecord
 
-__all__ = ["LOOP_BASELINES", "LoopPlanner", "make_loop_planner"]
+__all__ = ["LOOP_BASELINES", "LoopPlanner", "RouteLoopPlanner", "make_loop_planner"]
 
 
 class LoopPlanner(Protocol):
@@ -74,6 +76,32 @@ class RecordLoopPlanner:
 
 
 @dataclass(frozen=True)
+class RouteLoopPlanner:
+    """A `RecordPlanner` with `plan_route(record, route_xy)` (`pdm-closed`), planning on the
+    current frame along the route the runner passes: route_xy (R, 2) [m], the scenario route
+    ahead of the ego in that frame's planning frame. It never gets the expert's future
+    (`privileged` False); `pdm-closed` is privileged only in reading the GT agents."""
+
+    inner: Any
+    name: str
+    privileged: bool = False
+    queue_length: int = 0
+    data_config: DataConfig | None = None
+    uses_route: bool = True
+
+    def plan(
+        self,
+        frames: Sequence[SampleRecord],
+        queue_valid: np.ndarray,
+        images: np.ndarray | None,
+        route_xy: np.ndarray | None = None,
+    ) -> PlanRecord:
+        if route_xy is None:
+            raise ValueError(f"{self.name} plans along a route: route_xy is required")
+        return self.inner.plan_route(frames[-1], route_xy)
+
+
+@dataclass(frozen=True)
 class CheckpointLoopPlanner:
     """A trained network (`ppad_opt.planners.checkpoint.CheckpointPlanner`)."""
 
@@ -102,6 +130,7 @@ LOOP_BASELINES: dict[str, Any] = {
     "expert": lambda: RecordLoopPlanner(GTPlanner(), "expert", privileged=True),
     "constant-velocity": lambda: RecordLoopPlanner(ConstantVelocityPlanner(), "constant-velocity"),
     "go-straight": lambda: RecordLoopPlanner(GoStraightPlanner(), "go-straight"),
+    "pdm-closed": lambda: RouteLoopPlanner(PdmClosedPlanner(), "pdm-closed"),
 }
 
 

@@ -66,6 +66,8 @@ class TrackerConfig:
     steer_delay_compensation: bool = True  # divide the steering rate by the bicycle's
     # per-step gain dt / (dt + tau_d), so its road wheel turns at the rate the LQR chose (nuPlan:
     # False; module docstring)
+    knot_speed_gain_per_s: float = 1.0  # [1/s] speed feedback when the reference has its own
+    # speeds and accelerations (the refined plan's knots, tracked as they are)
 
     def __post_init__(self) -> None:
         if len(self.q_lateral) != 3 or min(self.q_lateral) < 0.0 or self.q_longitudinal < 0.0:
@@ -101,12 +103,17 @@ class Reference:
 
     t_s: (K,) absolute times, strictly increasing, K >= 2 [s]; xy: (K, 2) [m]; yaw: (K,) [rad].
     Poses between times are interpolated linearly (yaw unwrapped); after t_s[-1] the last pose
-    is held.
+    is held. speed_mps / accel_mps2: optional (K,) longitudinal speed [m/s] and acceleration
+    [m/s^2] of a dynamically feasible trajectory (the refine layer's knots): then the speed is
+    not fitted to the poses but tracked as given, its acceleration fed forward
+    (`LqrTracker.command`).
     """
 
     t_s: np.ndarray
     xy: np.ndarray
     yaw: np.ndarray
+    speed_mps: np.ndarray | None = None
+    accel_mps2: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         k = self.t_s.shape[0] if self.t_s.ndim == 1 else -1
@@ -115,8 +122,15 @@ class Reference:
                 f"Reference: expected t_s (K,), xy (K, 2), yaw (K,) with K >= 2, got "
                 f"{self.t_s.shape}, {self.xy.shape}, {self.yaw.shape}"
             )
-        for name in ("t_s", "xy", "yaw"):
-            if not np.all(np.isfinite(getattr(self, name))):
+        for name in ("speed_mps", "accel_mps2"):
+            value = getattr(self, name)
+            if value is not None and value.shape != (k,):
+                raise ValueError(f"Reference.{name}: expected ({k},), got {value.shape}")
+        if (self.speed_mps is None) != (self.accel_mps2 is None):
+            raise ValueError("Reference: give both speed_mps and accel_mps2, or neither")
+        for name in ("t_s", "xy", "yaw", "speed_mps", "accel_mps2"):
+            value = getattr(self, name)
+            if value is not None and not np.all(np.isfinite(value)):
                 raise ValueError(f"Reference.{name} has non-finite values")
         steps = np.diff(self.t_s)
         if not np.all(steps > 0.0):
@@ -217,6 +231,23 @@ class LqrTracker:
             self._ref = ref
         return self._profiles
 
+    def _knot_accel(self, state: BicycleState, t_s: float, ref: Reference) -> tuple[float, float]:
+        """A knot reference's longitudinal command and its speed now (for the stopping
+        controller). The knots' acceleration is linear between knots (piecewise-constant jerk),
+        so the step t -> t + dt should run at its mean, a(t + dt / 2), plus speed feedback; the
+        command inverts the bicycle's first-order acceleration lag (its per-step gain
+        `accel_gain`) so that the realised acceleration is that target: the executed jerk is the
+        plan's own, not a lag transient."""
+        assert ref.speed_mps is not None and ref.accel_mps2 is not None
+        dt = self.cfg.discretization_s
+        t = min(max(t_s, float(ref.t_s[0])), float(ref.t_s[-1]))
+        v_ref = max(float(np.interp(t, ref.t_s, ref.speed_mps)), 0.0)
+        mid = min(t_s + 0.5 * dt, float(ref.t_s[-1]))
+        a_plan = float(np.interp(mid, ref.t_s, ref.accel_mps2)) if t_s < ref.t_s[-1] else 0.0
+        target = a_plan + self.cfg.knot_speed_gain_per_s * (v_ref - state.speed_mps)
+        gain = dt / (dt + self.bicycle.accel_time_constant_s)
+        return state.accel_mps2 + (target - state.accel_mps2) / gain, v_ref
+
     def command(self, state: BicycleState, t_s: float, ref: Reference) -> tuple[float, float]:
         """(accel_cmd [m/s^2], steer_rate_cmd [rad/s]) for the step t_s -> t_s + dt: the
         acceleration within the bicycle's limits, the steering rate one whose realised road-wheel
@@ -230,13 +261,19 @@ class LqrTracker:
         ry = float(np.interp(t, prof.t_s, prof.xy[:, 1]))
         ryaw = float(np.interp(t, prof.t_s, prof.yaw))
         v0 = state.speed_mps
-        v_ref = max(float(np.interp(t_s + n * dt, prof.grid_t_s, prof.speed_mps)), 0.0)
+        knots = ref.speed_mps is not None and ref.accel_mps2 is not None
+        if knots:
+            accel, v_ref = self._knot_accel(state, t_s, ref)
+        else:
+            v_ref = max(float(np.interp(t_s + n * dt, prof.grid_t_s, prof.speed_mps)), 0.0)
+            accel = self._lon_gain * (v_ref - v0)
 
-        if v0 <= cfg.stopping_velocity and v_ref <= cfg.stopping_velocity:
+        # knots plan their own stop (deceleration easing to 0): no stopping controller for them
+        if not knots and v0 <= cfg.stopping_velocity and v_ref <= cfg.stopping_velocity:
             accel = -cfg.stopping_proportional_gain * (v0 - v_ref)
             return _clip(accel, -bike.max_decel_mps2, bike.max_accel_mps2), 0.0
 
-        accel = _clip(self._lon_gain * (v_ref - v0), -bike.max_decel_mps2, bike.max_accel_mps2)
+        accel = _clip(accel, -bike.max_decel_mps2, bike.max_accel_mps2)
         curvature = np.interp(t_s + self._offsets_s, prof.grid_t_s, prof.curvature_per_m).tolist()
 
         dx, dy = state.x_m - rx, state.y_m - ry

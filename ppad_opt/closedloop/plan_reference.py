@@ -49,12 +49,15 @@ def plan_reference(
     rear_xy: np.ndarray,
     yaw: float,
     lidar_ahead_m: float,
+    speed_mps: np.ndarray | None = None,
+    accel_mps2: np.ndarray | None = None,
 ) -> Reference:
     """The tracker's Reference of a plan (T, 2) [m] whose step k is at t0 + (k + 1) dt_s.
 
     global_from_lidar: (4, 4) of the planning step; rear_xy (2,) / yaw: the current rear-axle
     pose (the reference's first point) [m, rad]; lidar_ahead_m: LiDAR origin ahead of the rear
-    axle [m].
+    axle [m]; speed_mps / accel_mps2: optional (T + 1,) longitudinal speed and acceleration at
+    t0, t0 + dt_s, ... (a dynamically feasible plan's, tracked as given: `lqr.Reference`).
     """
     plan = np.asarray(plan_xy, dtype=np.float64)
     pts = np.concatenate([plan, np.zeros((len(plan), 1))], axis=1)
@@ -66,4 +69,6 @@ def plan_reference(
         t_s=t,
         xy=np.concatenate([np.asarray(rear_xy, dtype=np.float64)[None], rear]),
         yaw=np.concatenate([[yaw], heading]),
+        speed_mps=None if speed_mps is None else np.asarray(speed_mps, dtype=np.float64),
+        accel_mps2=None if accel_mps2 is None else np.asarray(accel_mps2, dtype=np.float64),
     )

@@ -6,8 +6,16 @@ Refinement (`--refine`) uses the refine layer exactly as `ppad refine` does
 (`predicted`; a planner without forecasts is refined against kinematics and road boundaries
 only) or the agents' true futures (`gt`, an upper bound: in non-reactive mode the replayed
 log, in reactive mode the world run 3 s ahead on a copy with the ego following the raw plan).
-An accepted refinement is tracked at its 0.1 s knots as they are; a fallback tracks the raw
-plan, with the refiner's status recorded either way.
+An accepted refinement is tracked at its 0.1 s knots as they are: their poses, and their speed
+and acceleration (fed forward, `lqr.Reference`), rather than a speed fitted to the poses. A
+fallback tracks the raw plan as the raw variant does (waypoints, the LQR's speed regulator),
+with the refiner's status recorded either way. (Tracking a fallback at the knots of the raw
+plan's densification instead was tried: their acceleration starts wherever the spline puts it,
+not at the ego's, and the switch gave a 19 m/s^3 jerk where the regulator gives 11.)
+
+A planner with `uses_route` (`pdm-closed`) is also given the route ahead (`route_ahead`): the
+scenario route from the projection of the ego's rear axle to `ROUTE_AHEAD_M` ahead, in the
+current record's planning frame.
 """
 
 from __future__ import annotations
@@ -15,7 +23,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, replace
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 
@@ -24,13 +32,23 @@ from ppad_opt.closedloop.frames import LiveFrames
 from ppad_opt.closedloop.loop_planners import LoopPlanner
 from ppad_opt.closedloop.lqr import Reference
 from ppad_opt.closedloop.plan_reference import plan_reference
+from ppad_opt.closedloop.route import Route
 from ppad_opt.closedloop.scenario import Scenario
 from ppad_opt.geometry import invert_rigid, transform_points, transform_yaw
 from ppad_opt.types import AgentFutures, SampleRecord, Trajectory
 
-__all__ = ["PLAN_DT_S", "LoopRefiner", "PlannerCall", "global_from_lidar", "plan_step"]
+__all__ = [
+    "PLAN_DT_S",
+    "LoopRefiner",
+    "PlannerCall",
+    "global_from_lidar",
+    "plan_step",
+    "route_ahead",
+]
 
 PLAN_DT_S = 0.5
+ROUTE_AHEAD_M = 60.0  # [m] route handed to a `uses_route` planner
+ROUTE_STEP_M = 0.5  # [m] its point spacing
 FUTURE_STEPS = 6
 Obstacles = Literal["predicted", "gt"]
 
@@ -80,6 +98,22 @@ def expert_future(
     return Trajectory(local, valid, PLAN_DT_S)
 
 
+def route_ahead(route: Route, record: SampleRecord, ahead_m: float = ROUTE_AHEAD_M) -> np.ndarray:
+    """(R, 2) [m] the route from the projection of the record's ego (rear axle) to `ahead_m`
+    ahead (less at the route's end: the last segment at least), in its planning frame, at the
+    LiDAR's height as plans are (`plan_reference` reads them at z = 0 of the LiDAR frame)."""
+    s = float(route.progress_m(record.ego_to_global[:2, 3][None])[0])
+    end = min(s + ahead_m, route.length_m)
+    if end - s > ROUTE_STEP_M:
+        xy = route.line.slice(s, end, ROUTE_STEP_M).xy
+    else:
+        xy = route.line.xy[-2:]
+    global_from_lidar = record.ego_to_global @ record.lidar_to_ego
+    pts = np.concatenate([xy, np.full((len(xy), 1), global_from_lidar[2, 3])], axis=1)
+    lidar_from_global = np.asarray(invert_rigid(global_from_lidar))
+    return np.asarray(transform_points(lidar_from_global, pts))[:, :2]
+
+
 def agent_futures_from(
     record: SampleRecord, xy: np.ndarray, yaw: np.ndarray, present: np.ndarray
 ) -> AgentFutures:
@@ -122,7 +156,11 @@ def plan_step(
             queue[-1] = replace(queue[-1], ego_future=future)
         data_cfg = planner.data_config
         images = frames.images(queue, data_cfg) if data_cfg and data_cfg.uses_images else None
-        plan = planner.plan(queue, valid, images)
+        if getattr(planner, "uses_route", False):
+            route_xy = route_ahead(frames.route, queue[-1])
+            plan = cast(Any, planner).plan(queue, valid, images, route_xy=route_xy)
+        else:
+            plan = planner.plan(queue, valid, images)
         xy = np.asarray(plan.ego_plan, dtype=np.float64)
         if xy.ndim != 2 or xy.shape[1] != 2 or len(xy) < 1:
             raise ValueError(f"plan of shape {xy.shape}, expected (T, 2)")
@@ -167,9 +205,14 @@ def _refined(
     if not result.found:
         status = f"{FALLBACK_PREFIX}{result.fallback_reason}"
         return raw, PlannerCall(i, "ok", planner_s, status, refine_s)
-    knots = np.asarray(result.xy, dtype=np.float64)[1:]
+    knots = np.asarray(result.xy, dtype=np.float64)
+    velocity = np.asarray(result.velocity_mps, dtype=np.float64)
+    accel = np.asarray(result.accel_mps2, dtype=np.float64)
+    speed = np.hypot(velocity[:, 0], velocity[:, 1])
+    along = np.where(speed[:, None] > 1e-3, velocity / np.maximum(speed, 1e-3)[:, None], 0.0)
+    lon_accel = (accel * along).sum(axis=1)  # along the velocity: the bicycle's acceleration
     dt = float(result.t_s[1] - result.t_s[0])
-    ref = plan_reference(knots, dt, g_l, t, rear, state.yaw_rad, lidar_ahead)
+    ref = plan_reference(knots[1:], dt, g_l, t, rear, state.yaw_rad, lidar_ahead, speed, lon_accel)
     return ref, PlannerCall(i, "ok", planner_s, str(result.status), refine_s)
 
 

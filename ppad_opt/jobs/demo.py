@@ -7,8 +7,10 @@ split: `checkpoints/README.md`), refine every plan with the OSQP layer against t
 own forecasts, and write the constraint-violation report (`ppad_opt.report`); train the
 ego-MLP shortcut baseline, plan with it and with the `gt`, `constant-velocity` and
 `go-straight` baselines; print one table of all of them, raw and refined (every convention and
-detector, GT floor, kinematics, collisions with predicted agents, the refiner's statuses),
-and where the report is.
+detector, GT floor, kinematics, collisions with predicted agents, the refiner's statuses);
+drive the val scenes in closed loop with `expert`, `pdm-closed`, `constant-velocity`, the
+ego-MLP and PPAD raw and refined (`ppad_opt.jobs.demo_closedloop`), print that table, add the
+closed-loop part to the report, and say where the report is.
 
 Resumable: the world, each cache and the ego-MLP run are reused only when their completion
 marker (`ppad_opt.stage_marker`; the run's own `DONE.json`, `learned.training.run_done`) records the
@@ -150,13 +152,15 @@ def _baselines(out: Path, overwrite: bool) -> None:
     """Train the ego-MLP (if needed), plan val with every baseline, evaluate side by side."""
     from ppad_opt.evaluation.evaluate import evaluate
     from ppad_opt.evaluation.tables import compare_tables
+    from ppad_opt.jobs.demo_closedloop import closedloop_stage, format_table
     from ppad_opt.jobs.plan import plan
     from ppad_opt.metrics.metrics_config import MetricsConfig
     from ppad_opt.planners import BASELINES, make_planner
 
     ego_mlp = ego_mlp_stage(ego_mlp_config(out), overwrite)
     val = open_cache(out / "cache" / "val")
-    results = {"ppad": _ppad(out, val)}
+    closed = closedloop_stage(out, ego_mlp, SHIPPED_CHECKPOINT)
+    results = {"ppad": _ppad(out, val, out / "closedloop" / "ppad")}
     planners = {name: make_planner(name=name) for name in BASELINES}
     planners["ego-mlp"] = make_planner(checkpoint=ego_mlp)
     for name, planner in planners.items():
@@ -164,12 +168,16 @@ def _baselines(out: Path, overwrite: bool) -> None:
         results[name] = evaluate(val, plans, out / "eval" / name, MetricsConfig(), progress=False)
     print(compare_tables(results))
     print(f"plans: {out / 'plans'}; metrics.json and per_sample.csv per planner: {out / 'eval'}")
-    print(f"report (raw vs refined PPAD plans): {out / 'report' / 'summary.html'}")
+    print(format_table(closed))
+    print(f"closed loop: {out / 'closedloop'} (a `ppad closedloop` folder per planner, table.md)")
+    print(f"report (raw vs refined PPAD plans, open and closed loop): "
+          f"{out / 'report' / 'summary.html'}")  # fmt: skip
 
 
-def _ppad(out: Path, val: Any) -> Any:
-    """Plan val with the shipped checkpoint, refine against its forecasts, write the report;
-    returns the plans' `EvalResult` (`out/report/eval`)."""
+def _ppad(out: Path, val: Any, closedloop: Path) -> Any:
+    """Plan val with the shipped checkpoint, refine against its forecasts, write the report
+    (with the closed-loop part of the run folder `closedloop`); returns the plans'
+    `EvalResult` (`out/report/eval`)."""
     from ppad_opt.jobs.plan import plan
     from ppad_opt.jobs.refine import refine_plans
     from ppad_opt.planners import make_planner
@@ -185,7 +193,7 @@ def _ppad(out: Path, val: Any) -> Any:
     s = refine_plans(val, plans, plans, RefineConfig(), "predicted", workers=1)
     print(f"ppad: refined {s.samples} plans, median {s.median_ms:.1f} ms per sample, fallback "
           f"{100 * s.fallback_rate:.1f}%")  # fmt: skip
-    result = build_report(val, plans, out / "report").evaluation
+    result = build_report(val, plans, out / "report", closedloop=closedloop).evaluation
     _perception_floor(out, val)
     return result
 

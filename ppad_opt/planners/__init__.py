@@ -5,6 +5,7 @@
 | `gt` | the GT future (oracle; the yardstick, L2 = 0) | the future |
 | `constant-velocity` | v0 * t from the ego velocity at t0 | ego status |
 | `go-straight` | (0, speed * t) | ego speed |
+| `pdm-closed` (privileged) | the best IDM proposal along the GT future path | GT agents, future |
 | checkpoint (`ego-mlp`, PPAD) | the network's plan for the GT command | what it was trained on |
 """
 
@@ -16,12 +17,14 @@ from ppad_opt.planners.base import Planner, RecordPlanner
 from ppad_opt.planners.constant_velocity import ConstantVelocityPlanner
 from ppad_opt.planners.go_straight import GoStraightPlanner
 from ppad_opt.planners.gt import GTPlanner
+from ppad_opt.planners.pdm_closed import PdmClosedPlanner
 
 __all__ = [
     "BASELINES",
     "ConstantVelocityPlanner",
     "GTPlanner",
     "GoStraightPlanner",
+    "PdmClosedPlanner",
     "Planner",
     "RecordPlanner",
     "make_planner",
@@ -29,7 +32,8 @@ __all__ = [
 
 # CLI name -> baseline planner class (the names are the classes' `name`).
 BASELINES: dict[str, type[RecordPlanner]] = {
-    cls.name: cls for cls in (GTPlanner, ConstantVelocityPlanner, GoStraightPlanner)
+    cls.name: cls
+    for cls in (GTPlanner, ConstantVelocityPlanner, GoStraightPlanner, PdmClosedPlanner)
 }
 
 

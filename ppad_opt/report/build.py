@@ -12,6 +12,11 @@ The folder is assembled under a temporary name and swapped in whole (`atomic_dir
 interrupted run leaves the previous report as it was, and no file of an older report (a
 `worst_3_*` of a run with more pictures) survives a new one. `ppad report` refuses an existing
 folder unless `--overwrite`; `build_report` itself always replaces it.
+
+With `closedloop=RUN` (a `ppad closedloop` output folder) the closed-loop part
+(`closedloop_part`) is appended: its blocks to the summary, its `closedloop_*.png` (and, with
+ffmpeg, `closedloop_*.mp4`) to the folder. `build_closedloop_report` writes a report of that
+part alone (summary.md / summary.html and its pictures), the same atomic way.
 """
 
 from __future__ import annotations
@@ -31,16 +36,18 @@ from ppad_opt.evaluation.tables import format_tables
 from ppad_opt.metrics.metrics_config import MetricsConfig
 from ppad_opt.outputs import check_output
 from ppad_opt.plans.format import read_plans
+from ppad_opt.report.closedloop_part import ClosedLoopPart, closedloop_part, read_closedloop_run
 from ppad_opt.report.document import Block, Heading, Image, Pre, Table, Text, to_html, to_markdown
 from ppad_opt.report.plots import histograms_png
 from ppad_opt.report.rows import sample_rows, severity, violating_steps, worst_samples
 
-__all__ = ["ReportResult", "build_report"]
+__all__ = ["ClosedLoopReportResult", "ReportResult", "build_closedloop_report", "build_report"]
 
 
 @dataclass(frozen=True)
 class ReportResult:
-    """What `build_report` wrote: the folder, its files, and the evaluation behind them."""
+    """What `build_report` wrote: the folder, its files, and the evaluation behind them;
+    closedloop: the closed-loop part (its images are among `images`), None without one."""
 
     out_dir: Path
     samples_csv: Path
@@ -48,6 +55,17 @@ class ReportResult:
     html: Path
     images: tuple[Path, ...]
     evaluation: EvalResult
+    closedloop: ClosedLoopPart | None = None
+
+
+@dataclass(frozen=True)
+class ClosedLoopReportResult:
+    """What `build_closedloop_report` wrote: the folder, its summaries and the part."""
+
+    out_dir: Path
+    markdown: Path
+    html: Path
+    part: ClosedLoopPart
 
 
 _PICTURE = "GT, raw and refined plans with map, agents and forecasts; crosses: violating steps"
@@ -141,16 +159,23 @@ def build_report(
     progress: bool = True,
     camera: bool = True,
     skip_invalid: bool = False,
+    closedloop: str | Path | None = None,
 ) -> ReportResult:
     """Evaluate `plans_path` on `cache` and write the report as the folder `out_dir`, replacing
-    it whole (module docstring); OutputError if `out_dir` holds the plans file.
-    camera: also project the worst samples' plans into CAM_FRONT (`viz.camera`; skipped, with
-    a line in the summary, when the cache's dataroot has no images). Raises what `evaluate`
-    raises for plans that do not fit the cache; skip_invalid: drop and count the bad samples
-    instead (`ppad eval --skip-invalid`; the summary says how many)."""
-    final = check_output(out_dir, overwrite=True, kind="dir", inputs={"plans": plans_path})
+    it whole (module docstring); OutputError if `out_dir` holds the plans file or is or holds
+    the closed-loop run. camera: also project the worst samples' plans into CAM_FRONT
+    (`viz.camera`; skipped, with a line in the summary, when the cache's dataroot has no
+    images). Raises what `evaluate` raises for plans that do not fit the cache; skip_invalid:
+    drop and count the bad samples instead (`ppad eval --skip-invalid`; the summary says how
+    many); closedloop: a `ppad closedloop` output folder whose part is appended (checked
+    before any work: FileNotFoundError naming `--closedloop` when it is not one)."""
+    inputs = {"plans": plans_path, "--closedloop": closedloop}
+    final = check_output(out_dir, overwrite=True, kind="dir", inputs=inputs)
+    if closedloop is not None:
+        read_closedloop_run(closedloop)
     with atomic_directory(final, overwrite=True) as tmp:
-        res = _write_report(cache, plans_path, tmp, cfg, worst, progress, camera, skip_invalid)
+        res = _write_report(cache, plans_path, tmp, cfg, worst, progress, camera, skip_invalid,
+                            closedloop)  # fmt: skip
 
     def moved(path: Path) -> Path:
         return final / path.relative_to(tmp)
@@ -162,6 +187,35 @@ def build_report(
         html=moved(res.html),
         images=tuple(moved(p) for p in res.images),
         evaluation=replace(res.evaluation, out_dir=moved(res.evaluation.out_dir)),
+        closedloop=None if res.closedloop is None else _moved_part(res.closedloop, moved),
+    )
+
+
+def _moved_part(part: ClosedLoopPart, moved: Any) -> ClosedLoopPart:
+    return replace(part, images=tuple(moved(p) for p in part.images),
+                   videos=tuple(moved(p) for p in part.videos))  # fmt: skip
+
+
+def build_closedloop_report(
+    run_dir: str | Path, out_dir: str | Path, mp4: bool = True, progress: bool = True
+) -> ClosedLoopReportResult:
+    """Write the closed-loop part of the run folder `run_dir` alone as the report folder
+    `out_dir` (summary.md, summary.html, its PNGs and mp4s), replacing it whole; OutputError if
+    `out_dir` is or holds `run_dir`, FileNotFoundError naming `--closedloop` when `run_dir`
+    is not a run folder (both before any work)."""
+    final = check_output(out_dir, overwrite=True, kind="dir", inputs={"--closedloop": run_dir})
+    read_closedloop_run(run_dir)
+    with atomic_directory(final, overwrite=True) as tmp:
+        part = closedloop_part(run_dir, tmp, mp4=mp4, progress=progress)
+        blocks: list[Block] = [Heading("ppad-opt closed-loop report", 1), *part.blocks]
+        atomic_write_text(tmp / "summary.md", to_markdown(blocks))
+        atomic_write_text(tmp / "summary.html", to_html(blocks, "ppad-opt closed-loop report"))
+
+    def moved(path: Path) -> Path:
+        return final / path.relative_to(tmp)
+
+    return ClosedLoopReportResult(
+        final, final / "summary.md", final / "summary.html", _moved_part(part, moved)
     )
 
 
@@ -174,6 +228,7 @@ def _write_report(
     progress: bool,
     camera: bool,
     skip_invalid: bool,
+    closedloop: str | Path | None = None,
 ) -> ReportResult:
     """Write every file of the report into the (new, empty) folder `out_dir`."""
     from ppad_opt.viz.camera import render_camera
@@ -264,6 +319,10 @@ def _write_report(
         Pre(format_tables(res)),
         Text(f"Per-sample data: {samples_csv.name}; metrics: eval/metrics.json."),
     ]
+    part = None if closedloop is None else closedloop_part(closedloop, out, progress=progress)
+    if part is not None:
+        blocks += part.blocks
+        images += part.images
     md = atomic_write_text(out / "summary.md", to_markdown(blocks))
     page = atomic_write_text(out / "summary.html", to_html(blocks, "ppad-opt report"))
-    return ReportResult(out, samples_csv, md, page, tuple(images), res)
+    return ReportResult(out, samples_csv, md, page, tuple(images), res, part)

@@ -93,13 +93,13 @@ def test_go_straight_is_speed_along_plus_y(cache: Cache) -> None:
 
 
 def test_make_planner_names_and_errors(tmp_path: Path) -> None:
-    assert set(BASELINES) == {"gt", "constant-velocity", "go-straight"}
+    assert set(BASELINES) == {"gt", "constant-velocity", "go-straight", "pdm-closed"}
     for name in BASELINES:
         planner = make_planner(name)
         assert planner.name == name and isinstance(planner, Planner)
         assert planner.producer().planner == name
     hashes = {make_planner(n).producer().config_hash for n in BASELINES}
-    assert len(hashes) == 3
+    assert len(hashes) == 4
     with pytest.raises(ValueError, match=r"unknown planner 'nope'.*constant-velocity"):
         make_planner("nope")
     with pytest.raises(ValueError, match="exactly one"):
