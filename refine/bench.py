@@ -60,6 +60,7 @@ from refine.bench_results import (
     TargetCheck,
     TimingStats,
 )
+from refine.between_knots import between_knot_excess
 from refine.config import RefineConfig
 from refine.fcl_check import BoxTracks, EgoFootprint, check_trajectory
 from refine.inputs import RefineInput
@@ -231,6 +232,11 @@ def _bench_sample(
         collision_after=after,
         solvers=tuple(runs),
         nlp=nlp_run,
+        between_knot_excess=(
+            between_knot_excess(res.xy, res.velocity_mps, res.accel_mps2, cfg.knot_dt_s, cfg.limits)
+            if res.found
+            else math.nan
+        ),
     )
 
 
@@ -355,6 +361,9 @@ def _summarise(
         nlp_found=sum(x.found for x in nlp),
         nlp_xy_gap_median_m=float(np.median(nlp_gaps)) if nlp_gaps.size else math.nan,
         nlp_xy_gap_max_m=float(nlp_gaps.max()) if nlp_gaps.size else math.nan,
+        one_pass_share=_share([r.found and r.scp_passes == 1 for r in rows]),
+        between_knot_excess_max=max((r.between_knot_excess for r in solved), default=math.nan),
+        between_knot_excess_share=_share([r.between_knot_excess > 0.01 for r in solved]),
         checks=checks,
         cpu=cpu,
         wall_s=wall_s,

@@ -147,6 +147,11 @@ def format_refine_bench(result: RefineBenchResult) -> str:
             f"{_f(s.objective_gap_p95, '.1e')} / {_f(s.objective_gap_max, '.1e')}",
         ),
         row("fallback rate (returned the learned plan)", _pct(s.fallback_rate)),
+        row("solved in one SCP pass (share of all samples)", _pct(s.one_pass_share)),
+        row(
+            "between knots (every 10 ms): worst excess / share > 1%",
+            f"{_pct(s.between_knot_excess_max)} / {_pct(s.between_knot_excess_share)}",
+        ),
         row(
             f"hard-row violation > {HARD_TOL:g} after (solved)",
             _pct(s.hard_violation_after),

@@ -67,7 +67,9 @@ class RefineBenchSample:
     costs, NaN unless both found; kinematic_before / _after: `kinematics.any_violation` of
     `violations_before` / `violations_after` (non-finite counts as violating); solvers: the
     baselines on `RefineResult.problem` (empty when nothing was built); nlp: the bicycle NLP
-    (None when not run on this sample).
+    (None when not run on this sample); between_knot_excess: [-] how far the worst kinematic
+    quantity of the accepted trajectory, sampled every 10 ms, goes past its limit
+    (`refine.between_knots`; NaN on fallback).
     """
 
     sample_token: str
@@ -88,6 +90,7 @@ class RefineBenchSample:
     collision_after: CollisionFlags
     solvers: tuple[SolverRun, ...]
     nlp: SolverRun | None
+    between_knot_excess: float = float("nan")
 
     def solver(self, name: str) -> SolverRun | None:
         """The run of solver `name` on this sample, None when it did not run."""
@@ -136,7 +139,10 @@ class RefineBenchSummary:
     hard_violation_after: share of solved samples with a hard row violated by > 1e-3;
     kinematic_* / collision_*: shares of all samples whose input plan (before) or returned
     trajectory (after; on fallback the plan again) violate (`CollisionFlags`), *_after_solved
-    over solved samples only; nlp_xy_gap_*: [m] distance of the nlp answer from the QP's.
+    over solved samples only; nlp_xy_gap_*: [m] distance of the nlp answer from the QP's;
+    one_pass_share: share of all samples solved (accepted) in a single SCP pass;
+    between_knot_excess_max / _share: over solved samples, the largest `between_knot_excess`
+    and the share of them past a limit by more than 1% between the knots.
     """
 
     samples: int
@@ -167,6 +173,9 @@ class RefineBenchSummary:
     nlp_found: int
     nlp_xy_gap_median_m: float
     nlp_xy_gap_max_m: float
+    one_pass_share: float
+    between_knot_excess_max: float
+    between_knot_excess_share: float
     checks: tuple[TargetCheck, ...]
     cpu: int | None
     wall_s: float

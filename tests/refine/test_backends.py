@@ -20,6 +20,7 @@ from refine import (
     Refiner,
     RefineResult,
     build_problem,
+    make_refiner,
 )
 from refine.backends.casadi_nlp import NlpSolver
 from refine.backends.ipopt_reference import IpoptQpReference
@@ -84,7 +85,7 @@ def test_refiner_bare_osqp_qpsolvers_and_ipopt_agree(name: str, ipopt: IpoptQpRe
     np.testing.assert_array_equal(result.problem.A_data, problem.A_data)
     np.testing.assert_array_equal(result.problem.l, problem.l)
     for other in (bare_osqp_solve(problem, CFG), solve_with_qpsolvers(problem, "osqp", CFG),
-                  ipopt.solve(problem)):  # fmt: skip
+                  solve_with_qpsolvers(problem, "piqp", CFG), ipopt.solve(problem)):  # fmt: skip
         _assert_same_answer(name, problem, result, other)
 
 
@@ -133,6 +134,20 @@ def test_qpsolvers_refiner_returns_a_refine_result_like_the_refiner():
     ref = Refiner(CFG).refine(inp)
     assert isinstance(res, RefineResult) and res.found and res.fallback_reason is None
     assert res.xy.shape == (CFG.num_knots, 2) and res.plan_xy.shape == (6, 2)
+    assert np.hypot(*(res.xy - ref.xy).T).max() <= XY_TOL_M
+    assert res.objective == pytest.approx(ref.objective, rel=OBJ_RTOL)
+
+
+def test_piqp_is_a_solver_choice_of_the_qpsolvers_backend():
+    """piqp (a dependency) through `RefineConfig(backend="qpsolvers", qp_solver="piqp")`: the
+    Refiner's answer on a named scene (OSQP stays the default backend)."""
+    assert "piqp" in available_qp_solvers()
+    assert RefineConfig().backend == "osqp"
+    inp = scenes.pedestrian_crossing_ahead()
+    cfg = replace(CFG, backend="qpsolvers", qp_solver="piqp")
+    res = make_refiner(cfg).refine(inp)
+    ref = Refiner(CFG).refine(inp)
+    assert res.found, (res.status, res.fallback_reason)
     assert np.hypot(*(res.xy - ref.xy).T).max() <= XY_TOL_M
     assert res.objective == pytest.approx(ref.objective, rel=OBJ_RTOL)
 

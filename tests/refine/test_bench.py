@@ -137,3 +137,18 @@ def test_ppad_bench_refine_prints_the_table_and_the_files(
     text = capsys.readouterr().out
     assert "ppad bench refine: 4 samples" in text and "targets met" in text
     assert str(out / "bench_refine.json") in text and (out / "bench_refine_samples.csv").exists()
+
+
+def test_bench_reports_the_one_pass_share_and_the_excess_between_knots(bench_run):
+    """The share of samples accepted in one SCP pass, and the worst kinematic excess of the
+    accepted trajectories sampled every 10 ms, with a piqp row among the solvers."""
+    _, res, _ = bench_run
+    s = res.summary
+    solved = [r for r in res.samples if r.found]
+    assert s.one_pass_share == sum(r.found and r.scp_passes == 1 for r in res.samples) / s.samples
+    assert all(math.isfinite(r.between_knot_excess) and r.between_knot_excess >= 0 for r in solved)
+    assert all(math.isnan(r.between_knot_excess) for r in res.samples if not r.found)
+    assert s.between_knot_excess_max == max(r.between_knot_excess for r in solved)
+    assert s.timing("qpsolvers-piqp") is not None
+    text = format_refine_bench(res)
+    assert "solved in one SCP pass" in text and "between knots (every 10 ms)" in text
