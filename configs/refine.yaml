@@ -12,16 +12,16 @@ limits: # hard kinematic limits, the same KinematicLimits the metrics check
   max_jerk_mps3: 8.37 # [m/s^3] |jerk vector|, nuPlan max_abs_mag_jerk
   max_curvature_per_m: 0.2 # [1/m] 5 m turning radius ~ tan(30 deg) / 2.588 m (Zoe)
   max_yaw_rate_rps: 0.95 # [rad/s] nuPlan max_abs_yaw_rate
-lat_accel_floor_mps2: 0.05 # [m/s^2] lateral row bound floor: kappa_max (0.5 m/s)^2
+lat_accel_floor_mps2: 0.002 # [m/s^2] lateral row bound floor: kappa_max (0.1 m/s)^2
 max_heading_deviation_rad: 0.35 # [rad] velocity cone about the linearisation heading per pass (20 deg; SCP passes move the heading further)
 row_margin: 0.03 # [-] kinematic rows tightened by this fraction of each limit: they are linearised along a heading, and the re-check uses the result's own heading
+first_pass_row_margin: 0.1 # [-] the same in the first pass, whose heading (the smoothed plan's, not an answer's) is the least sure: 0.03 -> 0.1 solves 60% -> 70% of the bench samples in one pass; later passes use row_margin
 w_track_lon: 1.0 # [1/m^2] longitudinal (tangent) tracking error of the learned plan
 w_track_lat: 4.0 # [1/m^2] lateral (normal) tracking error, > lon: drift costs more
 w_jerk: 0.02 # [s^6/m^2] |jerk|^2 per interval
 w_accel: 0.05 # [s^4/m^2] |accel - the learned plan's accel|^2 per knot
 w_slack: 100.0 # [1/m^2] quadratic slack penalty (w (s^2 + s), research §1)
 w_slack_linear: 300.0 # [1/m] linear slack penalty: exact while it exceeds the rows' multipliers (about 200 for a hard stop), so a slack is used only when unavoidable
-w_initial_jerk_slack: 1000.0 # [s^6/m^2] softened first jerk row: used only when the measured a0 makes the first interval infeasible (noisy or past a limit)
 agent_score_threshold: 0.1 # [-] modes with a lower score get no rows
 max_agents: 10 # [-] agents considered (nearest to the plan first)
 max_modes: 6 # [-] modes per agent considered (highest score first)
@@ -34,6 +34,7 @@ collision_margin_m: 0.3 # [m] clearance added to each collision half-plane (ours
 swerve_max_m: 1.0 # [m] largest push per knot to pass an agent on another side (ours)
 boundary_margin_m: 0.2 # [m] clearance of the footprint from a boundary (ours)
 boundary_activation_m: 3.0 # [m] a boundary row is active this close (ours)
+boundary_rows_per_side: 2 # [-] nearest segments per side and knot with a row (a corner needs both)
 scp_passes: 8 # [-] 1..8 QP solves, re-linearised around the last solution (acceleration bounds tightened where the re-check failed); stops at the first answer that passes the checks
 stop_freeze_speed_mps: 1.5 # [m/s] passes >= 2: the final knots slower than this keep one heading (a stopping car moves straight; at low speed kappa = a_lat / v^2)
 scp_speed_factor: 0.7 # [-] passes >= 2 bound lateral rows at this fraction of min(previous answer's, learned plan's) speed: curvature = a_lat / v^2 if it brakes further
@@ -42,9 +43,10 @@ backend: osqp # "osqp" (persistent OSQP, the fast path) | "qpsolvers" | "nlp"
 fcl_report: false # python-fcl discrete + continuous checks of the learned and the returned trajectory in the violation reports (slow: for reports, not the timed path)
 qp_solver: osqp # qpsolvers backend: any name in qpsolvers.available_solvers
 eps_abs: 1.0e-03 # [-] OSQP absolute tolerance (a solve that meets it but misses a hard row by > accept_tolerance continues with eps / 10, then eps / 100)
-eps_rel: 1.0e-03 # [-] OSQP relative tolerance
+eps_rel: 1.0e-04 # [-] OSQP relative tolerance (at 1e-3 ~12% of the bench answers were > 1% above the optimum: |A z| is tens of metres, so eps_rel sets the residual)
 polishing: true # OSQP solution polishing
 osqp_alpha: 1.6 # [-] OSQP over-relaxation (its default; 1.8 saves ~15% iterations on the bench but fails a cold qpsolvers solve in tests/refine/test_backends.py)
+osqp_adaptive_rho_interval: 25 # [-] OSQP iterations between rho updates (its default 0 times them by a share of the setup time: answers would depend on the clock)
 osqp_adaptive_rho_tolerance: 2.0 # [-] OSQP rho update threshold (default 5; 2 needs ~20% fewer iterations on the bench problems)
 max_iter: 2000 # [-] OSQP iteration cap per pass (the deterministic limit)
 time_limit_s: 0.0 # [s] OSQP wall-clock limit per pass, 0 = none: a wall-clock limit makes answers depend on the machine's load; set it for real-time use

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["rect_corners", "sat_overlap"]
+__all__ = ["rect_corners", "sat_overlap", "sat_overlap_centred"]
 
 _SIGN_L = np.array([1.0, 1.0, -1.0, -1.0])  # corner order of geometry.box_corners_2d
 _SIGN_W = np.array([-1.0, 1.0, 1.0, -1.0])
@@ -48,5 +48,39 @@ def sat_overlap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
             pb = (b * n[..., None, :]).sum(-1)
             ov = np.minimum(pa.max(-1), pb.max(-1)) - np.maximum(pa.min(-1), pb.min(-1))
             margin = ov if margin is None else np.minimum(margin, ov)
+    assert margin is not None
+    return margin
+
+
+def sat_overlap_centred(
+    center_a: np.ndarray,
+    yaw_a: np.ndarray,
+    half_a: np.ndarray,
+    center_b: np.ndarray,
+    yaw_b: np.ndarray,
+    half_b: np.ndarray,
+) -> np.ndarray:
+    """`sat_overlap` of rectangles given by centre (..., 2) [m], yaw (...) [rad] and half
+    length / width (..., 2) [m], broadcast, without their corners: the same value.
+
+    On a unit axis n a rectangle projects to [c . n - r, c . n + r], r = hl |n . u| +
+    hw |n . w|; two such intervals overlap by min(r_a + r_b - |n . (c_b - c_a)|, 2 r_a,
+    2 r_b) (the last two when one contains the other), and the axes are the 4 edge
+    directions.
+    """
+    ca, sa, cb, sb = np.cos(yaw_a), np.sin(yaw_a), np.cos(yaw_b), np.sin(yaw_b)
+    dx, dy = center_b[..., 0] - center_a[..., 0], center_b[..., 1] - center_a[..., 1]
+    hla, hwa, hlb, hwb = half_a[..., 0], half_a[..., 1], half_b[..., 0], half_b[..., 1]
+    cd = np.abs(ca * cb + sa * sb)  # |cos(yaw_b - yaw_a)|
+    sd = np.abs(sa * cb - ca * sb)  # |sin(yaw_b - yaw_a)|
+    margin: np.ndarray | None = None
+    for nx, ny, ra, rb in (
+        (ca, sa, hla, hlb * cd + hwb * sd),  # a's length axis
+        (-sa, ca, hwa, hlb * sd + hwb * cd),  # a's width axis
+        (cb, sb, hla * cd + hwa * sd, hlb),  # b's length axis
+        (-sb, cb, hla * sd + hwa * cd, hwb),  # b's width axis
+    ):
+        ov = np.minimum(ra + rb - np.abs(nx * dx + ny * dy), 2.0 * np.minimum(ra, rb))
+        margin = ov if margin is None else np.minimum(margin, ov)
     assert margin is not None
     return margin

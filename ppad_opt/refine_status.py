@@ -7,7 +7,11 @@ re-check; `refined_knots` are written):
 - "collision not avoided": the accepted answer still overlaps a considered predicted agent box
   at some knot (SAT at the 0.1 s knots, the refiner's own check), so the collision slack was
   used; the plan is kinematically feasible and as far from the agents as the limits allow,
-  but it is not collision free (e.g. an agent forecast on top of the ego);
+  but it is not collision free although some plan could have been (a slot left out, a
+  linearisation that did not find the way round);
+- "collision unavoidable": the same, but no escape of the ego is collision free
+  (`refine/unavoidable.py`: braking as hard as its limits allow, holding its speed and
+  accelerating each run into a forecast box; e.g. a box on the ego at t = 0);
 - "Solve_Succeeded", "Solved_To_Acceptable_Level", "Feasible_Point_Found": ipopt's success
   statuses (`backend: nlp`).
 
@@ -23,6 +27,7 @@ __all__ = [
     "FALLBACK_PREFIX",
     "IPOPT_SUCCESS_STATUSES",
     "STATUS_COLLISION_NOT_AVOIDED",
+    "STATUS_COLLISION_UNAVOIDABLE",
     "STATUS_INVALID_INPUT",
     "STATUS_SOLVED",
     "STATUS_SOLVED_INACCURATE",
@@ -32,12 +37,14 @@ __all__ = [
 STATUS_SOLVED = "solved"  # OSQP's status string for status_val 1
 STATUS_SOLVED_INACCURATE = "solved inaccurate"  # OSQP's status_val 2
 STATUS_COLLISION_NOT_AVOIDED = "collision not avoided"  # ours: accepted, still overlapping
+STATUS_COLLISION_UNAVOIDABLE = "collision unavoidable"  # ours: accepted, no plan can escape
 STATUS_INVALID_INPUT = "invalid_input"  # ours: non-finite plan / ego state, nothing was solved
 IPOPT_SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "Feasible_Point_Found")
 ACCEPTED_STATUSES: tuple[str, ...] = (
     STATUS_SOLVED,
     STATUS_SOLVED_INACCURATE,
     STATUS_COLLISION_NOT_AVOIDED,
+    STATUS_COLLISION_UNAVOIDABLE,
     *IPOPT_SUCCESS_STATUSES,
 )
 FALLBACK_PREFIX = "fallback: "

@@ -66,7 +66,7 @@ from refine.fcl_check import BoxTracks, EgoFootprint, check_trajectory
 from refine.inputs import RefineInput
 from refine.problem import RefineProblem
 from refine.reference import held_heading, tracking_reference
-from refine.result import RefineResult
+from refine.result import STATUS_COLLISION_UNAVOIDABLE, RefineResult
 from refine.solver import Refiner
 
 __all__ = [
@@ -324,19 +324,37 @@ def _summarise(
     hard = _share([r.max_hard_row_violation > HARD_TOL for r in solved])
     refiner = by["refiner"]
     ratio_bare = _ratio(refiner, by.get(BARE_OSQP))
-    checks = (
-        TargetCheck.make("median_ms", refiner.median_ms, BENCH_TARGETS["median_ms"], "<="),
+    swept_after = _share([r.collision_after.fcl_swept for r in rows])
+    unavoidable = _share([r.collision_after.fcl_swept and r.status == STATUS_COLLISION_UNAVOIDABLE
+                          for r in rows])  # fmt: skip
+    unmarked = _share([r.collision_after.fcl_swept and r.status != STATUS_COLLISION_UNAVOIDABLE
+                       for r in rows])  # fmt: skip
+    kin_solved = _share([r.kinematic_after for r in solved])
+    between = _share([r.between_knot_excess > 0.01 for r in solved])
+    fallback = 1.0 - _share(found) if rows else math.nan
+    measured = {
+        "median_ms": refiner.median_ms,
+        "p95_ms": refiner.p95_ms,
+        "ratio_to_bare_osqp": ratio_bare,
+        "fallback_rate": fallback,
+        "collision_after": swept_after,
+        "collision_unmarked": unmarked,
+        "kinematic_after_solved": kin_solved,
+        "between_knot_excess_share": between,
+        "objective_gap_share": share,
+        "hard_violation_after": hard,
+    }
+    checks = tuple(
         TargetCheck.make(
-            "ratio_to_bare_osqp", ratio_bare, BENCH_TARGETS["ratio_to_bare_osqp"], "<="
-        ),
-        TargetCheck.make("objective_gap_share", share, BENCH_TARGETS["objective_gap_share"], ">="),
-        TargetCheck.make("hard_violation_after", hard, BENCH_TARGETS["hard_violation_after"], "<="),
+            name, value, BENCH_TARGETS[name], ">=" if name == "objective_gap_share" else "<="
+        )
+        for name, value in measured.items()
     )
     return RefineBenchSummary(
         samples=len(rows),
         distinct_records=distinct,
         solved=len(solved),
-        fallback_rate=1.0 - _share(found) if rows else math.nan,
+        fallback_rate=fallback,
         status_counts=dict(Counter(r.status for r in rows).most_common()),
         timings=tuple(timings),
         ratio_to_bare_osqp=ratio_bare,
@@ -350,20 +368,22 @@ def _summarise(
         hard_violation_after=hard,
         kinematic_before=_share([r.kinematic_before for r in rows]),
         kinematic_after=_share([r.kinematic_after for r in rows]),
-        kinematic_after_solved=_share([r.kinematic_after for r in solved]),
+        kinematic_after_solved=kin_solved,
         collision_sat_before=_share([r.collision_before.sat for r in rows]),
         collision_sat_after=_share([r.collision_after.sat for r in rows]),
         collision_fcl_before=_share([r.collision_before.fcl for r in rows]),
         collision_fcl_after=_share([r.collision_after.fcl for r in rows]),
         collision_fcl_swept_before=_share([r.collision_before.fcl_swept for r in rows]),
-        collision_fcl_swept_after=_share([r.collision_after.fcl_swept for r in rows]),
+        collision_fcl_swept_after=swept_after,
         nlp_samples=len(nlp),
         nlp_found=sum(x.found for x in nlp),
         nlp_xy_gap_median_m=float(np.median(nlp_gaps)) if nlp_gaps.size else math.nan,
         nlp_xy_gap_max_m=float(nlp_gaps.max()) if nlp_gaps.size else math.nan,
         one_pass_share=_share([r.found and r.scp_passes == 1 for r in rows]),
+        collision_unavoidable=unavoidable,
+        collision_unmarked=unmarked,
         between_knot_excess_max=max((r.between_knot_excess for r in solved), default=math.nan),
-        between_knot_excess_share=_share([r.between_knot_excess > 0.01 for r in solved]),
+        between_knot_excess_share=between,
         checks=checks,
         cpu=cpu,
         wall_s=wall_s,

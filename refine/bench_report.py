@@ -118,6 +118,12 @@ def format_refine_bench(result: RefineBenchResult) -> str:
         return f"{label:<48}{value:>20}  {target:<10}{ok}"
 
     gap_t = BENCH_TARGETS["objective_gap"]
+
+    def target(name: str, pct: bool = True) -> str:
+        op = ">=" if name == "objective_gap_share" else "<="
+        value = BENCH_TARGETS[name]
+        return f"{op} {_pct(value) if pct else format(value, 'g')}"
+
     lines += [
         "",
         f"{'check':<48}{'value':>20}  {'target':<10}ok",
@@ -125,7 +131,13 @@ def format_refine_bench(result: RefineBenchResult) -> str:
             "Refiner median ms per sample",
             _f(checks["median_ms"].value),
             "median_ms",
-            f"<= {BENCH_TARGETS['median_ms']:g}",
+            target("median_ms", pct=False),
+        ),
+        row(
+            "Refiner p95 ms per sample",
+            _f(checks["p95_ms"].value),
+            "p95_ms",
+            target("p95_ms", pct=False),
         ),
         row(
             "ratio Refiner / bare osqp (medians)",
@@ -146,11 +158,18 @@ def format_refine_bench(result: RefineBenchResult) -> str:
             f"{_f(s.objective_gap_median, '.1e')} / "
             f"{_f(s.objective_gap_p95, '.1e')} / {_f(s.objective_gap_max, '.1e')}",
         ),
-        row("fallback rate (returned the learned plan)", _pct(s.fallback_rate)),
+        row(
+            "fallback rate (returned the learned plan)",
+            _pct(s.fallback_rate),
+            "fallback_rate",
+            target("fallback_rate"),
+        ),
         row("solved in one SCP pass (share of all samples)", _pct(s.one_pass_share)),
         row(
             "between knots (every 10 ms): worst excess / share > 1%",
             f"{_pct(s.between_knot_excess_max)} / {_pct(s.between_knot_excess_share)}",
+            "between_knot_excess_share",
+            target("between_knot_excess_share"),
         ),
         row(
             f"hard-row violation > {HARD_TOL:g} after (solved)",
@@ -162,7 +181,12 @@ def format_refine_bench(result: RefineBenchResult) -> str:
             "kinematic violation before -> after",
             f"{_pct(s.kinematic_before)} -> {_pct(s.kinematic_after)}",
         ),
-        row("  after, solved samples only", _pct(s.kinematic_after_solved)),
+        row(
+            "  after, solved samples only",
+            _pct(s.kinematic_after_solved),
+            "kinematic_after_solved",
+            target("kinematic_after_solved"),
+        ),
         row(
             "agent collision SAT at knots before -> after",
             f"{_pct(s.collision_sat_before)} -> {_pct(s.collision_sat_after)}",
@@ -174,6 +198,14 @@ def format_refine_bench(result: RefineBenchResult) -> str:
         row(
             "agent collision fcl continuous before -> after",
             f"{_pct(s.collision_fcl_swept_before)} -> {_pct(s.collision_fcl_swept_after)}",
+            "collision_after",
+            target("collision_after"),
+        ),
+        row(
+            "  after: collision unavoidable / any other status",
+            f"{_pct(s.collision_unavoidable)} / {_pct(s.collision_unmarked)}",
+            "collision_unmarked",
+            target("collision_unmarked"),
         ),
     ]
     if s.nlp_samples:

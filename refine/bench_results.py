@@ -8,9 +8,15 @@ from dataclasses import dataclass
 from refine.config import RefineConfig
 
 # issue 4 "Must show" targets
-BENCH_TARGETS: dict[str, float] = {
-    "median_ms": 3.0,  # [ms] median per sample, one core, <= 2 SCP passes
+BENCH_TARGETS: dict[str, float] = {  # issue 17's targets (`--samples 300 --cpu 0`)
+    "median_ms": 3.0,  # [ms] median per sample, one core
+    "p95_ms": 30.0,  # [ms] 95th percentile per sample
     "ratio_to_bare_osqp": 1.5,  # [-] Refiner median / bare osqp median on the final matrices
+    "fallback_rate": 0.01,  # [-] share of samples returning the learned plan
+    "collision_after": 0.02,  # [-] share colliding after (fcl, continuous), ...
+    "collision_unmarked": 0.0,  # ... none of them without the "collision unavoidable" status
+    "kinematic_after_solved": 0.0,  # [-] accepted plans past a limit at the knots
+    "between_knot_excess_share": 0.0,  # [-] accepted plans > 1% past a limit between knots
     "objective_gap": 0.01,  # [-] relative gap to the ipopt optimum ...
     "objective_gap_share": 0.99,  # ... on at least this share of solved samples
     "hard_violation_after": 0.0,  # [-] share of solved samples violating a hard row (> 1e-3)
@@ -141,6 +147,9 @@ class RefineBenchSummary:
     trajectory (after; on fallback the plan again) violate (`CollisionFlags`), *_after_solved
     over solved samples only; nlp_xy_gap_*: [m] distance of the nlp answer from the QP's;
     one_pass_share: share of all samples solved (accepted) in a single SCP pass;
+    collision_unavoidable / collision_unmarked: shares of all samples whose returned
+    trajectory collides (fcl, continuous) with the status "collision unavoidable" / any
+    other status;
     between_knot_excess_max / _share: over solved samples, the largest `between_knot_excess`
     and the share of them past a limit by more than 1% between the knots.
     """
@@ -174,6 +183,8 @@ class RefineBenchSummary:
     nlp_xy_gap_median_m: float
     nlp_xy_gap_max_m: float
     one_pass_share: float
+    collision_unavoidable: float
+    collision_unmarked: float
     between_knot_excess_max: float
     between_knot_excess_share: float
     checks: tuple[TargetCheck, ...]

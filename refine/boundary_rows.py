@@ -12,9 +12,10 @@ boundary segment [q0, q1] (of polylines with finite points) gives a half-plane g
 
 b = g . q + r(g) + margin - ahead (g . t_k), r(g) = hl |g . t_k| + hw |g . n_k| the footprint's
 projection on g; its separation at the linearisation point is sep = g . (c_k - q) - r(g) -
-margin. Per side of the heading (the closest point left / right of c_k) the segment with the
-least separation gets the knot's row; it is active when sep < `boundary_activation_m`. One
-slack per side.
+margin. Per side of the heading (the closest point left / right of c_k) the
+`boundary_rows_per_side` segments with the least separation get the knot's rows (two: a
+corner, where two segments meet, is held on both); a row is active when sep <
+`boundary_activation_m`. One slack per side and knot, shared by that knot's rows.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from refine.config import RefineConfig
-from refine.layout import ProblemLayout
+from refine.layout import SOFT_ROW_SCALE, ProblemLayout
 
 __all__ = [
     "Segments",
@@ -64,15 +65,17 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def segment_crossings(path: np.ndarray, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
-    """(K-1, G) bool: path segment path[j] -> path[j+1] (path (K, 2)) properly crosses
-    segment [q0, q1] (G, 2) (touching does not count)."""
+    """(K-1, G) bool: path segment path[j] -> path[j+1] (path (K, 2)) crosses segment
+    [q0, q1] (G, 2): q0 and q1 strictly on opposite sides of the path segment's line, and the
+    path's ends on opposite sides of the boundary's line, half-open (an end exactly on it
+    counts with the side it leaves to, so a path through a point on the line crosses once)."""
     a0, a1 = path[:-1, None], path[1:, None]
     da, db = a1 - a0, (q1 - q0)[None]
     o1 = _cross(da, q0[None] - a0)
     o2 = _cross(da, q1[None] - a0)
     o3 = _cross(db, a0 - q0[None])
     o4 = _cross(db, a1 - q0[None])
-    return (o1 * o2 < 0) & (o3 * o4 < 0)
+    return (o1 * o2 < 0) & ((o3 > 0) != (o4 > 0))
 
 
 def fill_boundary_rows(
@@ -92,8 +95,9 @@ def fill_boundary_rows(
     """
     k = layout.num_knots
     rows = layout.rows["boundary"]
-    block = layout.A_block(coo, "boundary").reshape(2, k - 1, 3)
-    block[..., 0], block[..., 1], block[..., 2] = 1.0, 0.0, 1.0
+    block = layout.A_block(coo, "boundary").reshape(2, layout.boundary_rows, k - 1, 3)
+    sc = SOFT_ROW_SCALE
+    block[..., 0], block[..., 1], block[..., 2] = sc, 0.0, sc
     l[rows], u[rows] = -np.inf, np.inf
     active = np.zeros((2, k), dtype=bool)
     tx, ty = np.cos(heading), np.sin(heading)  # (K,) tangent; left normal (-ty, tx)
@@ -128,16 +132,20 @@ def fill_boundary_rows(
     sep = gx * c[:, 0:1] + gy * c[:, 1:2] - gq - r - cfg.boundary_margin_m
     bound = gq + r + cfg.boundary_margin_m - cfg.ego_center_ahead_m * gt
     left = (qx - c[:, 0:1]) * -ty[:, None] + (qy - c[:, 1:2]) * tx[:, None] > 0  # (K, G)
-    kk = np.arange(k)
-    for side, mask in enumerate((left, ~left)):
-        s_side = np.where(mask, sep, np.inf)
-        j = s_side.argmin(axis=1)  # (K,)
-        sel = s_side[kk, j]
-        act = np.isfinite(sel) & (sel < cfg.boundary_activation_m)
-        act[0] = False
-        active[side] = act
-        block[side, :, 0] = np.where(act[1:], gx[kk, j][1:], 1.0)
-        block[side, :, 1] = np.where(act[1:], gy[kk, j][1:], 0.0)
-        start = rows.start + side * (k - 1)
-        l[start : start + k - 1] = np.where(act[1:], bound[kk, j][1:], -np.inf)
+    r_rows = layout.boundary_rows
+    per_side = np.stack([np.where(left, sep, np.inf), np.where(left, np.inf, sep)])  # (2, K, G)
+    if per_side.shape[2] < r_rows:  # fewer segments than rows: pad with inactive ones
+        pad = np.full((2, k, r_rows - per_side.shape[2]), np.inf)
+        per_side = np.concatenate([per_side, pad], axis=2)
+        gx, gy, bound = (np.pad(x, ((0, 0), (0, pad.shape[2]))) for x in (gx, gy, bound))
+    j = np.argsort(per_side, axis=2, kind="stable")[:, :, :r_rows]  # (2, K, R) least separated
+    on = np.take_along_axis(per_side, j, axis=2) < cfg.boundary_activation_m
+    on[:, 0] = False  # knot 0 is pinned
+    active[:] = on.any(axis=2)
+    knot = np.arange(k)[None, :, None]
+    on_t = on[:, 1:].transpose(0, 2, 1)  # (2, R, K-1): the rows' (side, row, knot) order
+    pick = lambda x: x[knot, j][:, 1:].transpose(0, 2, 1)  # noqa: E731 (2, R, K-1)
+    block[..., 0] = np.where(on_t, sc * pick(gx), sc)
+    block[..., 1] = np.where(on_t, sc * pick(gy), 0.0)
+    l[rows] = np.where(on_t, sc * pick(bound), -np.inf).reshape(-1)
     return active

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ppad_opt.boxes import rect_corners, sat_overlap
+from ppad_opt.boxes import rect_corners, sat_overlap_centred
 from ppad_opt.kinematics import DenseTrajectory, check_kinematics
 from refine.agents import AgentKnots
 from refine.boundary_rows import Segments, near_segments
@@ -22,6 +22,7 @@ __all__ = [
     "agent_overlap",
     "boundary_crossing_knots",
     "ego_footprints",
+    "footprint_centres",
     "violation_report",
 ]
 
@@ -33,34 +34,45 @@ def ego_footprints(xy: np.ndarray, heading: np.ndarray, cfg: RefineConfig) -> np
 
 
 def agent_overlap(
-    footprints: np.ndarray, agents: AgentKnots, cfg: RefineConfig
-) -> tuple[int, float]:
-    """(knots among 1..K-1 where the footprints (K, 4, 2) overlap a considered, valid agent
-    box, the largest SAT penetration depth [m] there, 0 when none)."""
-    a = agents.valid.shape[0]
+    center: np.ndarray,
+    heading: np.ndarray,
+    agents: AgentKnots,
+    cfg: RefineConfig,
+    first_knot: int = 1,
+) -> tuple[int, float, np.ndarray]:
+    """(knots among first_knot..K-1 where the ego footprint (centres (K, 2) [m], headings
+    (K,) [rad]) overlaps a considered, valid agent box, the largest SAT penetration depth [m]
+    there (0 when none), (A, M) bool the (agent, mode) pairs overlapped). Only pairs whose
+    bounding circles touch are tested (`ppad_opt.boxes.sat_overlap_centred`)."""
+    a, m = agents.valid.shape[:2]
+    pairs = np.zeros((a, m), dtype=bool)
     if a == 0:
-        return 0, 0.0
-    centre = footprints.mean(axis=1)  # (K, 2)
+        return 0, 0.0, pairs
     mask = agents.valid & agents.considered[:, :, None]
-    mask[:, :, 0] = False
-    dx = agents.center[..., 0] - centre[:, 0]
-    dy = agents.center[..., 1] - centre[:, 1]
+    mask[:, :, :first_knot] = False
+    dx = agents.center[..., 0] - center[:, 0]
+    dy = agents.center[..., 1] - center[:, 1]
     reach = agents.radius + cfg.ego_half_diagonal_m  # (A,) bounding circles touch
     mask &= dx * dx + dy * dy < (reach * reach)[:, None, None]
     ai, mi, ki = np.nonzero(mask)
     if ai.size == 0:
-        return 0, 0.0
-    boxes = rect_corners(
-        agents.center[ai, mi, ki],
-        2 * agents.half_lw[ai, 0],
-        2 * agents.half_lw[ai, 1],
-        agents.yaw[ai, mi, ki],
-    )
-    depth = sat_overlap(footprints[ki], boxes)
+        return 0, 0.0, pairs
+    half_ego = np.array([0.5 * cfg.ego_length_m, 0.5 * cfg.ego_width_m])
+    depth = sat_overlap_centred(
+        center[ki], heading[ki], half_ego, agents.center[ai, mi, ki], agents.yaw[ai, mi, ki],
+        agents.half_lw[ai],
+    )  # fmt: skip
     hit = depth > 0
     if not hit.any():
-        return 0, 0.0
-    return int(np.unique(ki[hit]).size), float(depth[hit].max())
+        return 0, 0.0, pairs
+    pairs[ai[hit], mi[hit]] = True
+    return int(np.unique(ki[hit]).size), float(depth[hit].max()), pairs
+
+
+def footprint_centres(xy: np.ndarray, heading: np.ndarray, cfg: RefineConfig) -> np.ndarray:
+    """(K, 2) [m] ego footprint centres at positions (K, 2) with headings (K,) [rad]."""
+    t = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
+    return xy + cfg.ego_center_ahead_m * t
 
 
 def boundary_crossing_knots(footprints: np.ndarray, segments: Segments) -> int:
@@ -97,6 +109,9 @@ def violation_report(
     if dense is None or not (np.isfinite(dense.xy).all() and np.isfinite(dense.velocity).all()):
         return ViolationReport(None, 0, 0.0, 0)
     kin = check_kinematics(dense, cfg.limits)
-    fp = ego_footprints(dense.xy, dense.heading, cfg)
-    knots, depth = agent_overlap(fp, agents, cfg)
-    return ViolationReport(kin, knots, depth, boundary_crossing_knots(fp, segments))
+    centre = footprint_centres(dense.xy, dense.heading, cfg)
+    knots, depth, pairs = agent_overlap(centre, dense.heading, agents, cfg)
+    bnd = 0
+    if segments[0].shape[0]:
+        bnd = boundary_crossing_knots(ego_footprints(dense.xy, dense.heading, cfg), segments)
+    return ViolationReport(kin, knots, depth, bnd, colliding_pairs=pairs)

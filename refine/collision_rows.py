@@ -1,4 +1,4 @@
-"""Soft collision half-planes against predicted agent boxes (one slack per slot).
+"""Soft collision half-planes against predicted agent boxes (one slack per slot and knot).
 
 For a slot (agent a, mode m) at knot k, with the agent box centre c, its four outward face
 normals h (front +u, rear -u, left +w, right -w; u = (cos yaw, sin yaw), w its left normal)
@@ -7,10 +7,11 @@ length / width hl, hw, centre `ego_center_ahead_m` ahead of the planned LiDAR po
 along the linearisation tangent t_k, normal n_k) projects on h to r(h) = hl |h.t_k| +
 hw |h.n_k|. The row
 
-    h . p_k + s_slot >= h . c + e_a(h) + r(h) + margin - ahead (h . t_k)
+    h . p_k + s_slot,k >= h . c + e_a(h) + r(h) + margin - ahead (h . t_k)
 
 keeps the footprint's projection on h clear of the agent's (a separating axis) unless the
-slack s_slot >= 0 is used. Its separation at the linearisation point is
+knot's own slack s_slot,k >= 0 is used (a knot that cannot be cleared relaxes only itself).
+Its separation at the linearisation point is
 sep(h) = h . (p_lin + ahead t) - (h . c + e_a(h) + r(h) + margin).
 
 Face choice (the SCP linearisation): where some face separates (max sep >= 0) the best one;
@@ -33,7 +34,7 @@ import numpy as np
 
 from refine.agents import AgentKnots
 from refine.config import RefineConfig
-from refine.layout import ProblemLayout
+from refine.layout import SOFT_ROW_SCALE, ProblemLayout
 
 __all__ = ["fill_collision_rows", "slot_boxes"]
 
@@ -92,16 +93,26 @@ def fill_collision_rows(
     rows = layout.rows["collision"]
     block = layout.A_block(coo, "collision").reshape(s, k - 1, 3)
     active = np.zeros((s, k), dtype=bool)
-    block[..., 0], block[..., 1], block[..., 2] = 1.0, 0.0, 1.0
+    sc = SOFT_ROW_SCALE
+    block[..., 0], block[..., 1], block[..., 2] = sc, 0.0, sc
     l[rows], u[rows] = -np.inf, np.inf
     if s == 0 or not (slot_agent >= 0).any():
         return active
-    c, yaw, half, valid = slot_boxes(agents, slot_agent, slot_mode)
+    c_all, yaw_all, half_all, valid_all = slot_boxes(agents, slot_agent, slot_mode)
+    ct, st = np.cos(heading), np.sin(heading)  # (K,)
+    centre = xy_lin + cfg.ego_center_ahead_m * np.stack([ct, st], axis=-1)  # (K, 2)
+    gap = np.hypot(centre[:, 0] - c_all[..., 0], centre[:, 1] - c_all[..., 1])
+    reach = np.hypot(half_all[:, :1], half_all[:, 1:]) + cfg.ego_half_diagonal_m  # (S, 1)
+    active = valid_all & (gap - reach < cfg.activation_radius_m)
+    active[:, 0] = False  # knot 0 is pinned
+    used = np.nonzero(active.any(axis=1))[0]  # only slots with an active row get faces
+    if used.size == 0:
+        return active
+    c, yaw, half, valid = c_all[used], yaw_all[used], half_all[used], valid_all[used]
     # faces 0..3 = +u, -u, +w, -w with u = (cos yaw, sin yaw), w = (-sin yaw, cos yaw); with
     # d = yaw - heading, h . t = (cos d, -cos d, -sin d, sin d), h . n = (sin d, -sin d, cos d,
-    # -cos d): everything per face from (S, K) arrays
-    ca, sa = np.cos(yaw), np.sin(yaw)  # (S, K)
-    ct, st = np.cos(heading), np.sin(heading)  # (K,)
+    # -cos d): everything per face from (S', K) arrays
+    ca, sa = np.cos(yaw), np.sin(yaw)  # (S', K)
     cd, sd = ca * ct + sa * st, sa * ct - ca * st
     hl, hw = 0.5 * cfg.ego_length_m, 0.5 * cfg.ego_width_m
     r_u = hl * np.abs(cd) + hw * np.abs(sd)
@@ -111,7 +122,7 @@ def fill_collision_rows(
     up = ca * xy_lin[:, 0] + sa * xy_lin[:, 1]
     wp = -sa * xy_lin[:, 0] + ca * xy_lin[:, 1]
     m, ahead = cfg.collision_margin_m, cfg.ego_center_ahead_m
-    el, ew = half[:, :1], half[:, 1:]  # (S, 1)
+    el, ew = half[:, :1], half[:, 1:]  # (S', 1)
     bound = np.stack(
         [
             uc + el + r_u + m - ahead * cd,
@@ -120,7 +131,7 @@ def fill_collision_rows(
             -wc + ew + r_w + m - ahead * sd,
         ],
         axis=-1,
-    )  # (S, K, 4)
+    )  # (S', K, 4)
     sep = np.stack([up, -up, wp, -wp], axis=-1) - bound
     best = sep.argmax(-1)
     overlap = valid & (sep.max(-1) < 0)
@@ -131,15 +142,13 @@ def fill_collision_rows(
         if chosen == entry:  # yielding: the later knots stay on the entry side too
             through = (np.arange(k) >= first) & valid[i] & (best[i] == (entry ^ 1))
             face[i, through] = entry
-    hx = np.choose(face, [ca, -ca, -sa, sa])  # (S, K) the chosen face's outward normal
+    hx = np.choose(face, [ca, -ca, -sa, sa])  # (S', K) the chosen face's outward normal
     hy = np.choose(face, [sa, -sa, ca, -ca])
-    b = np.take_along_axis(bound, face[..., None], axis=2)[..., 0]  # (S, K)
-    t = np.stack([ct, st], axis=-1)  # (K, 2)
-    clear = np.linalg.norm(xy_lin + cfg.ego_center_ahead_m * t - c, axis=-1)
-    clear = clear - np.hypot(half[:, :1], half[:, 1:]) - cfg.ego_half_diagonal_m
-    active = valid & (clear < cfg.activation_radius_m)
-    active[:, 0] = False  # knot 0 is pinned
-    block[..., 0] = np.where(active[:, 1:], hx[:, 1:], 1.0)
-    block[..., 1] = np.where(active[:, 1:], hy[:, 1:], 0.0)
-    l[rows] = np.where(active[:, 1:], b[:, 1:], -np.inf).reshape(-1)
+    b = np.take_along_axis(bound, face[..., None], axis=2)[..., 0]  # (S', K)
+    on = active[used, 1:]
+    block[used, :, 0] = np.where(on, sc * hx[:, 1:], sc)
+    block[used, :, 1] = np.where(on, sc * hy[:, 1:], 0.0)
+    low = np.full((s, k - 1), -np.inf)
+    low[used] = np.where(on, sc * b[:, 1:], -np.inf)
+    l[rows] = low.reshape(-1)
     return active

@@ -40,11 +40,15 @@ class RefineConfig:
 
     # --- hard kinematic rows
     limits: KinematicLimits = field(default_factory=KinematicLimits)
-    lat_accel_floor_mps2: float = 0.05  # [m/s^2] lateral row bound floor: kappa_max (0.5 m/s)^2
+    lat_accel_floor_mps2: float = 0.002  # [m/s^2] lateral row bound floor: kappa_max (0.1 m/s)^2
+    # (curvature stays bounded down to a crawl; below it the yaw-rate rows hold a_lat)
     max_heading_deviation_rad: float = 0.35  # [rad] velocity cone about the linearisation
     # heading per pass (20 deg; SCP passes move the heading further)
     row_margin: float = 0.03  # [-] kinematic rows tightened by this fraction of each limit:
     # they are linearised along a heading, and the re-check uses the result's own heading
+    first_pass_row_margin: float = 0.1  # [-] the same in the first pass, whose heading (the
+    # smoothed plan's, not an answer's) is the least sure: 0.03 -> 0.1 solves 60% -> 70% of
+    # the bench samples in one pass; later passes use row_margin
 
     # --- cost weights (0.5 z'Pz + q'z, per knot; research §1 prototype weights)
     w_track_lon: float = 1.0  # [1/m^2] longitudinal (tangent) tracking error of the learned plan
@@ -54,8 +58,6 @@ class RefineConfig:
     w_slack: float = 100.0  # [1/m^2] quadratic slack penalty (w (s^2 + s), research §1)
     w_slack_linear: float = 300.0  # [1/m] linear slack penalty: exact while it exceeds the
     # rows' multipliers (about 200 for a hard stop), so a slack is used only when unavoidable
-    w_initial_jerk_slack: float = 1000.0  # [s^6/m^2] softened first jerk row: used only when
-    # the measured a0 makes the first interval infeasible (noisy or past a limit)
 
     # --- predicted agents
     agent_score_threshold: float = 0.1  # [-] modes with a lower score get no rows
@@ -72,6 +74,8 @@ class RefineConfig:
     # --- road boundaries
     boundary_margin_m: float = 0.2  # [m] clearance of the footprint from a boundary (ours)
     boundary_activation_m: float = 3.0  # [m] a boundary row is active this close (ours)
+    boundary_rows_per_side: int = 2  # [-] nearest segments per side and knot with a row (a
+    # corner needs both of its segments)
 
     # --- sequential convex programming
     scp_passes: int = 8  # [-] 1..8 QP solves, re-linearised around the last solution (the
@@ -92,10 +96,13 @@ class RefineConfig:
     # --- OSQP (research §3; tolerances are in unscaled row units, research §5)
     eps_abs: float = 1e-3  # [-] OSQP absolute tolerance (a solve that meets it but misses a
     # hard row by > accept_tolerance continues with eps / 10, then eps / 100)
-    eps_rel: float = 1e-3  # [-] OSQP relative tolerance
+    eps_rel: float = 1e-4  # [-] OSQP relative tolerance (at 1e-3 ~12% of the bench answers
+    # were > 1% above the optimum: |A z| is tens of metres, so eps_rel sets the residual)
     polishing: bool = True  # OSQP solution polishing
     osqp_alpha: float = 1.6  # [-] OSQP over-relaxation (its default; 1.8 saves ~15% iterations
     # on the bench but fails a cold qpsolvers solve in tests/refine/test_backends.py)
+    osqp_adaptive_rho_interval: int = 25  # [-] OSQP iterations between rho updates (its
+    # default 0 times them by a share of the setup time: answers would depend on the clock)
     osqp_adaptive_rho_tolerance: float = 2.0  # [-] OSQP rho update threshold (default 5;
     # 2 needs ~20% fewer iterations on the bench problems)
     max_iter: int = 2000  # [-] OSQP iteration cap per pass (the deterministic limit)
@@ -133,10 +140,10 @@ class RefineConfig:
                 )
         non_negative = (
             "row_margin",
+            "first_pass_row_margin",
             "w_jerk",
             "w_accel",
             "w_slack_linear",
-            "w_initial_jerk_slack",
             "stop_freeze_speed_mps",
             "collision_margin_m",
             "swerve_max_m",
@@ -156,7 +163,9 @@ class RefineConfig:
             ("max_agents", 0),
             ("max_modes", 1),
             ("collision_slots", 0),
+            ("boundary_rows_per_side", 1),
             ("max_iter", 1),
+            ("osqp_adaptive_rho_interval", 1),
         ):
             if getattr(self, name) < lo:
                 raise RefineConfigError(
@@ -171,10 +180,11 @@ class RefineConfig:
                 "RefineConfig.max_heading_deviation_rad: expected < 1.5, got "
                 f"{self.max_heading_deviation_rad}"
             )
-        if not self.row_margin < 0.5:
-            raise RefineConfigError(
-                f"RefineConfig.row_margin: expected < 0.5, got {self.row_margin}"
-            )
+        for name in ("row_margin", "first_pass_row_margin"):
+            if not getattr(self, name) < 0.5:
+                raise RefineConfigError(
+                    f"RefineConfig.{name}: expected < 0.5, got {getattr(self, name)}"
+                )
         if not 0.0 < self.osqp_alpha < 2.0:
             raise RefineConfigError(
                 f"RefineConfig.osqp_alpha: expected in (0, 2), got {self.osqp_alpha}"

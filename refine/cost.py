@@ -8,8 +8,7 @@ Summed over knots k = 1..K-1 (knot 0 is pinned) and intervals k = 0..K-2, dt = k
 - acceleration: w_accel |a_k - a_ref,k|^2 (the learned plan's own acceleration is what it
   intends: a feasible plan that brakes or turns comes back unchanged); jerk (smoothing):
   w_jerk |(a_{k+1} - a_k) / dt|^2;
-- first-jerk slack: w_initial_jerk_slack |e|^2;
-- slacks (collision slots, boundary sides): w_slack s^2 + w_slack_linear s.
+- slacks (per collision slot / boundary side and knot): w_slack s^2 + w_slack_linear s.
 
 P is the upper triangle in the fixed pattern of `ProblemLayout` (diagonal, the (x_k, y_k)
 tracking pair, the (a_k, a_{k+1}) jerk pairs).
@@ -54,7 +53,6 @@ def build_cost(
     for c in range(2):
         diag[layout.a[c]] = 2.0 * wj * touches
         diag[layout.a[c, 1:]] += 2.0 * cfg.w_accel
-    diag[layout.e] = 2.0 * cfg.w_initial_jerk_slack
     diag[layout.s_coll] = 2.0 * cfg.w_slack
     diag[layout.s_bnd] = 2.0 * cfg.w_slack
     off_track = 2.0 * w[:, 0, 1]

@@ -1,20 +1,22 @@
 """The fixed layout of the refinement QP: variable indices, row families and CSC patterns.
 
-Variables z (n = 6K + 2 + S + 2), per axis c in (x, y) and knot k = 0..K-1 (dt = knot_dt_s):
-position p_c,k [m], velocity v_c,k [m/s], acceleration a_c,k [m/s^2] (piecewise jerk,
-Apollo style), then the first-jerk slack e (2,) [m/s^3], one slack per collision slot (S,) [m]
-and one per boundary side (left, right) [m].
+Variables z (n = 6K + (S + 2)(K-1)), per axis c in (x, y) and knot k = 0..K-1
+(dt = knot_dt_s): position p_c,k [m], velocity v_c,k [m/s], acceleration a_c,k [m/s^2]
+(piecewise jerk, Apollo style), then one slack per collision slot and knot (S, K-1) [m] and
+one per boundary side (left, right) and knot (2, K-1) [m]: a knot that needs slack relaxes
+only itself.
 
 Rows, in order (`RowLayout`; per axis x then y inside a family): ``initial`` (6: p, v, a at
 k = 0), ``dyn_pos`` (2 (K-1): p_{k+1} - p_k - v_k dt - a_k dt^2/3 - a_{k+1} dt^2/6 = 0),
 ``dyn_vel`` (2 (K-1): v_{k+1} - v_k - (a_k + a_{k+1}) dt/2 = 0), ``speed`` / ``lon_accel`` /
-``lat_accel`` (K-1 each, knots 1..K-1), ``heading`` (2 (K-1): the velocity cone, left then
-right side), ``jerk0`` (4: the first jerk (a_1 - a_0)/dt - e on the
-4 world directions `JERK_DIRECTIONS`), ``jerk`` (4 (K-2): (a_{k+1} - a_k)/dt on the same
-directions, intervals 1..K-2), ``trust`` (2 (K-1):
-p_c,k), ``collision`` (S (K-1): h . p_k + s_slot), ``boundary`` (2 (K-1): g . p_k + s_side),
-``slack`` (S + 2: s >= 0). Every row keeps its entries in every sample (explicit zeros stay),
-so `osqp.OSQP.update(Px=, Ax=)` applies: the data vectors are filled in COO order and
+``lat_accel`` (K-1 each, knots 1..K-1), ``yaw_rate`` (2 (K-1): +-n . a - omega t . v, left
+then right), ``heading`` (2 (K-1): the velocity cone, left then right side), ``jerk``
+(4 (K-1): a_{k+1} - a_k on the 4 world directions `JERK_DIRECTIONS`, every interval, in
+acceleration units: the jerk times dt),
+``trust`` (2 (K-1): p_c,k), ``collision`` (S (K-1): h . p_k + s_slot,k), ``boundary``
+(2 R (K-1), (side, row, knot) order: g . p_k + s_side,k, R = boundary_rows segments per side),
+``slack`` ((S + 2)(K-1): s >= 0). Every row keeps its entries in every sample (explicit zeros
+stay), so `osqp.OSQP.update(Px=, Ax=)` applies: the data vectors are filled in COO order and
 permuted into the CSC pattern (`to_csc_data`).
 """
 
@@ -40,8 +42,8 @@ ROW_FAMILIES: tuple[str, ...] = (
     "speed",
     "lon_accel",
     "lat_accel",
+    "yaw_rate",
     "heading",
-    "jerk0",
     "jerk",
     "trust",
     "collision",
@@ -49,6 +51,24 @@ ROW_FAMILIES: tuple[str, ...] = (
     "slack",
 )
 SOFT_FAMILIES: tuple[str, ...] = ("collision", "boundary")
+# the soft rows read SOFT_ROW_SCALE (h . p + s) >= SOFT_ROW_SCALE b: in decimetres, so OSQP's
+# absolute tolerance (row units) holds them to a tenth of it in metres; their multipliers
+# reach w_slack_linear, and a shortfall costs that much per metre
+SOFT_ROW_SCALE = 10.0
+# the rows every accepted answer must meet to accept_tolerance (`hard_rows`): all but the
+# soft ones and the slack signs (a slack below 0 only tightens its row: it is clipped at 0)
+CONTRACT_FAMILIES: tuple[str, ...] = (
+    "initial",
+    "dyn_pos",
+    "dyn_vel",
+    "speed",
+    "lon_accel",
+    "lat_accel",
+    "yaw_rate",
+    "heading",
+    "jerk",
+    "trust",
+)
 
 
 @dataclass(frozen=True)
@@ -61,25 +81,27 @@ class RowLayout:
         return self.slices[family]
 
 
-@dataclass(frozen=True, eq=False)  # identity hash: layouts are cached per (K, S)
+@dataclass(frozen=True, eq=False)  # identity hash: layouts are cached per (K, S, R)
 class ProblemLayout:
-    """Indices and CSC patterns of the QP for K knots and S collision slots (module docstring).
+    """Indices and CSC patterns of the QP for K knots, S collision slots and R boundary rows
+    per side (module docstring).
 
     p / v / a: (2, K) int variable index of position / velocity / acceleration per axis and
-    knot; e: (2,) first-jerk slack; s_coll: (S,); s_bnd: (2,). rows: the row families.
+    knot; s_coll: (S, K-1) and s_bnd: (2, K-1) slack indices per slot / side and knot 1..K-1;
+    boundary_rows: segments per side and knot. rows: the row families.
     A_coo_rows / A_coo_cols: the entries of A in COO order (family by family, row by row);
     A_perm: CSC data = COO data[A_perm]; likewise P (upper triangle). hard_rows: (m,) bool,
-    every row but the soft collision/boundary ones.
+    the rows of `CONTRACT_FAMILIES` (what an accepted answer must meet).
     """
 
     num_knots: int
     num_slots: int
+    boundary_rows: int
     n: int
     m: int
     p: np.ndarray
     v: np.ndarray
     a: np.ndarray
-    e: np.ndarray
     s_coll: np.ndarray
     s_bnd: np.ndarray
     rows: RowLayout
@@ -123,7 +145,7 @@ class ProblemLayout:
     @property
     def pattern_key(self) -> tuple[int, int, int]:
         """Hashable identity of the sparsity pattern (a solver set up for it can be updated)."""
-        return (self.num_knots, self.num_slots, int(self.A_indices.shape[0]))
+        return (self.num_knots, self.num_slots, self.boundary_rows)
 
 
 def _csc_perm(rows: np.ndarray, cols: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, ...]:
@@ -136,15 +158,15 @@ def _csc_perm(rows: np.ndarray, cols: np.ndarray, shape: tuple[int, int]) -> tup
 
 
 @functools.lru_cache(maxsize=8)
-def layout_for(num_knots: int, num_slots: int) -> ProblemLayout:
-    """The layout for K = num_knots knots and S = num_slots collision slots (cached)."""
-    k_, s_ = num_knots, num_slots
+def layout_for(num_knots: int, num_slots: int, boundary_rows: int = 2) -> ProblemLayout:
+    """The layout for K = num_knots knots, S = num_slots collision slots and `boundary_rows`
+    boundary segments per side and knot (cached)."""
+    k_, s_, r_ = num_knots, num_slots, boundary_rows
     p = np.stack([np.arange(k_), 3 * k_ + np.arange(k_)])
     v, a = p + k_, p + 2 * k_
-    e = 6 * k_ + np.arange(2)
-    s_coll = 6 * k_ + 2 + np.arange(s_)
-    s_bnd = 6 * k_ + 2 + s_ + np.arange(2)
-    n = 6 * k_ + 4 + s_
+    s_coll = 6 * k_ + np.arange(s_ * (k_ - 1)).reshape(s_, k_ - 1)
+    s_bnd = 6 * k_ + s_ * (k_ - 1) + np.arange(2 * (k_ - 1)).reshape(2, k_ - 1)
+    n = 6 * k_ + (s_ + 2) * (k_ - 1)
     ks = np.arange(1, k_)  # knots with kinematic / soft rows
     kn = np.arange(k_ - 1)  # intervals
     fam_cols: dict[str, np.ndarray] = {}  # family -> (rows, entries per row) column indices
@@ -157,25 +179,24 @@ def layout_for(num_knots: int, num_slots: int) -> ProblemLayout:
     )
     for fam, var in (("speed", v), ("lon_accel", a), ("lat_accel", a)):
         fam_cols[fam] = np.stack([var[0, ks], var[1, ks]], 1)
+    yaw = np.stack([a[0, ks], a[1, ks], v[0, ks], v[1, ks]], 1)
+    fam_cols["yaw_rate"] = np.concatenate([yaw, yaw])  # +side rows, then -side
     fam_cols["heading"] = np.concatenate([fam_cols["speed"]] * 2)  # +side rows, then -side
-    # jerk rows: (interval, direction) order; the first interval also holds the slack e
-    jerk0 = np.array([a[0, 1], a[0, 0], a[1, 1], a[1, 0], e[0], e[1]])
-    fam_cols["jerk0"] = np.repeat(jerk0[None], 4, axis=0)
-    kj = np.arange(1, k_ - 1)
-    jerk = np.stack([a[0, kj + 1], a[0, kj], a[1, kj + 1], a[1, kj]], 1)
+    # jerk rows: (interval, direction) order
+    jerk = np.stack([a[0, kn + 1], a[0, kn], a[1, kn + 1], a[1, kn]], 1)
     fam_cols["jerk"] = np.repeat(jerk, 4, axis=0)
     fam_cols["trust"] = np.concatenate([p[0, ks], p[1, ks]])[:, None]
-    slot = np.repeat(np.arange(s_), k_ - 1)
     kk = np.tile(ks, s_)
-    fam_cols["collision"] = np.stack([p[0, kk], p[1, kk], s_coll[slot]], 1).reshape(-1, 3)
-    side = np.repeat(np.arange(2), k_ - 1)
-    kb = np.tile(ks, 2)
-    fam_cols["boundary"] = np.stack([p[0, kb], p[1, kb], s_bnd[side]], 1)
-    fam_cols["slack"] = np.concatenate([s_coll, s_bnd])[:, None]
+    fam_cols["collision"] = np.stack([p[0, kk], p[1, kk], s_coll.reshape(-1)], 1).reshape(-1, 3)
+    side = np.repeat(np.arange(2), r_ * (k_ - 1))  # (side, row, knot) order
+    kb = np.tile(ks, 2 * r_)
+    fam_cols["boundary"] = np.stack([p[0, kb], p[1, kb], s_bnd[side, kb - 1]], 1)
+    fam_cols["slack"] = np.concatenate([s_coll.reshape(-1), s_bnd.reshape(-1)])[:, None]
     slices, offsets, all_rows, all_cols = {}, {}, [], []
     row0 = coo0 = 0
     for fam in ROW_FAMILIES:
-        cols = fam_cols[fam].reshape(fam_cols[fam].shape[0], -1)
+        shape = fam_cols[fam].shape
+        cols = fam_cols[fam].reshape(shape[0], int(np.prod(shape[1:])))
         nr, per = cols.shape
         slices[fam] = slice(row0, row0 + nr)
         offsets[fam] = (coo0, nr, per)
@@ -187,9 +208,9 @@ def layout_for(num_knots: int, num_slots: int) -> ProblemLayout:
     a_indptr, a_indices, a_perm = _csc_perm(
         np.concatenate(all_rows), np.concatenate(all_cols), (m, n)
     )
-    hard = np.ones(m, dtype=bool)
-    for fam in SOFT_FAMILIES:
-        hard[slices[fam]] = False
+    hard = np.zeros(m, dtype=bool)
+    for fam in CONTRACT_FAMILIES:
+        hard[slices[fam]] = True
     # P (upper triangle): full diagonal, the (x_k, y_k) tracking pair, the (a_k, a_k+1) jerk pair
     pr = [np.arange(n), p[0, ks], a[0, kn], a[1, kn]]
     pc = [np.arange(n), p[1, ks], a[0, kn + 1], a[1, kn + 1]]
@@ -198,12 +219,12 @@ def layout_for(num_knots: int, num_slots: int) -> ProblemLayout:
     return ProblemLayout(
         num_knots=k_,
         num_slots=s_,
+        boundary_rows=r_,
         n=n,
         m=m,
         p=p,
         v=v,
         a=a,
-        e=e,
         s_coll=s_coll,
         s_bnd=s_bnd,
         rows=RowLayout(slices),

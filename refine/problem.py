@@ -27,13 +27,21 @@ from refine.exceptions import RefineInputError
 from refine.inputs import RefineInput
 from refine.kinematic_rows import constant_kinematic_entries, fill_kinematic_rows
 from refine.layout import ProblemLayout, layout_for
-from refine.reference import frames, held_heading, initial_accel, tracking_reference
+from refine.reference import (
+    frames,
+    held_heading,
+    initial_accel,
+    reachable_heading,
+    tracking_reference,
+)
+from refine.smoothing import smooth_states
 
 __all__ = [
     "Linearisation",
     "PreparedSample",
     "RefineProblem",
     "build_problem",
+    "first_linearisation",
     "prepare_sample",
     "relinearise",
     "stopping_tail",
@@ -48,8 +56,10 @@ class Linearisation:
     rows |p_k - xy_k| <= cfg.trust_region_m are active (passes after the first); lat_scale /
     lon_scale: optional (K,) factors in (0, 1] on the lateral / longitudinal acceleration
     bounds per knot, tightened where an earlier answer failed the re-check
-    (`kinematic_rows.tightened_scales`); heading_cone: the heading-cone rows on passes after
-    the first (off for a retry of a pass the cone made infeasible).
+    (`kinematic_rows.tightened_scales`); heading_cone: the heading-cone rows (off for a retry
+    of a pass the cone made infeasible); priority: optional (A, M)
+    bool, the (agent, mode) pairs the previous answer overlaps: they get collision slots
+    first.
     """
 
     xy: np.ndarray
@@ -58,6 +68,7 @@ class Linearisation:
     lat_scale: np.ndarray | None = None
     lon_scale: np.ndarray | None = None
     heading_cone: bool = True
+    priority: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -109,6 +120,18 @@ class RefineProblem:
         v = self.row_violation(z)[self.layout.hard_rows]
         return float(v.max(initial=0.0)) if np.isfinite(v).all() else float("inf")
 
+    def max_soft_row_shortfall(self, z: np.ndarray) -> float:
+        """Largest l - A z over the soft (collision / boundary) rows by z (n,), floored at 0:
+        what the slacks of z miss (0 when every soft row holds with its slack)."""
+        lay = self.layout
+        az = lay.matvec_A(self.A_data, z)
+        worst = 0.0
+        for family in ("collision", "boundary"):
+            rows = lay.rows[family]
+            short = self.l[rows] - az[rows]
+            worst = max(worst, float(np.max(short, initial=0.0)))
+        return worst
+
     def objective(self, z: np.ndarray) -> float:
         """0.5 z'Pz + q'z (without `cost_constant`) of z (n,)."""
         return 0.5 * self.layout.quad_P(self.P_data, z) + float(self.q @ z)
@@ -118,9 +141,15 @@ class RefineProblem:
 class PreparedSample:
     """The linearisation-independent part of one sample's QP (built once, reused by SCP).
 
-    reference: the densified learned plan; agents: forecasts at the knots; slot_agent /
-    slot_mode: (S,) the (agent, mode) per collision slot (-1 empty), chosen along the
-    reference; P_data, q, cost_constant: the cost (it depends on the reference only).
+    reference: the densified learned plan; agents: forecasts at the knots; init: (6,) the
+    pinned knot-0 values of the ``initial`` rows; min_speed / max_speed: (K,) [m/s] the
+    least / most speed the car can have at each knot (v_0 -+ max_decel / max_accel t);
+    smooth: (2, 3K) the plan smoothed as the QP would without its inequality rows
+    (`refine/smoothing.py`: p, v, a per axis; the first pass's linearisation heading and
+    speed, and its primal warm start); P_data, q,
+    cost_constant: the cost (it depends on the reference only). start_heading: [rad] the
+    direction of v_0 (+y when it is 0). Collision slots are chosen
+    per pass (`relinearise`).
     """
 
     inp: RefineInput
@@ -128,26 +157,51 @@ class PreparedSample:
     layout: ProblemLayout
     reference: DenseTrajectory
     agents: AgentKnots
-    slot_agent: np.ndarray
-    slot_mode: np.ndarray
+    init: np.ndarray
+    min_speed: np.ndarray
+    max_speed: np.ndarray
+    smooth: np.ndarray
+    start_heading: float
     P_data: np.ndarray
     q: np.ndarray
     cost_constant: float
 
 
 def prepare_sample(inp: RefineInput, cfg: RefineConfig) -> PreparedSample:
-    """The reference, agents, slots and cost of `inp` (see `build_problem` for the errors)."""
+    """The reference, agents, pinned state and cost of `inp` (`build_problem` for the errors)."""
     if not inp.is_finite():
         raise RefineInputError(
             f"RefineInput {inp.sample_token!r}: plan_xy / ego state must be finite to build a QP"
         )
     ref = tracking_reference(inp, cfg)
-    layout = layout_for(cfg.num_knots, cfg.collision_slots)
+    layout = layout_for(cfg.num_knots, cfg.collision_slots, cfg.boundary_rows_per_side)
     agents = agent_knots(inp, cfg)
-    t_ref, _ = frames(ref.heading)
-    slot_agent, slot_mode = select_slots(agents, ref.xy + cfg.ego_center_ahead_m * t_ref, cfg)
+    a0 = initial_accel(inp, cfg)
+    v0 = inp.ego_velocity_mps
+    init = np.array([0.0, v0[0], a0[0], 0.0, v0[1], a0[1]])  # `initial` row order
+    t = cfg.knot_dt_s * np.arange(cfg.num_knots)
+    decel = (1.0 - cfg.row_margin) * cfg.limits.max_decel_mps2
+    speed0 = float(np.hypot(v0[0], v0[1]))
+    min_speed = np.maximum(speed0 - decel * t, 0.0)
+    max_speed = speed0 + (1.0 - cfg.row_margin) * cfg.limits.max_accel_mps2 * t
+    smooth = smooth_states(ref.xy, ref.accel, init, cfg)
     p_data, q, const = build_cost(layout, ref.xy, ref.heading, cfg, ref.accel)
-    return PreparedSample(inp, cfg, layout, ref, agents, slot_agent, slot_mode, p_data, q, const)
+    start = float(np.arctan2(v0[1], v0[0])) if np.hypot(v0[0], v0[1]) > 1e-9 else np.pi / 2
+    return PreparedSample(
+        inp,
+        cfg,
+        layout,
+        ref,
+        agents,
+        init,
+        min_speed,
+        max_speed,
+        smooth,
+        start,
+        p_data,
+        q,
+        const,
+    )
 
 
 @functools.lru_cache(maxsize=8)
@@ -156,7 +210,6 @@ def _constant_rows(layout: ProblemLayout, dt: float) -> tuple[np.ndarray, np.nda
     nnz = int(layout.A_indices.shape[0])
     coo, l, u = np.zeros(nnz), np.zeros(layout.m), np.zeros(layout.m)  # noqa: E741
     layout.A_block(coo, "initial")[:] = 1.0
-    k = layout.num_knots
     pos = layout.A_block(coo, "dyn_pos")  # p_{k+1}, p_k, v_k, a_k, a_{k+1}
     pos[:] = [1.0, -1.0, -dt, -(dt**2) / 3.0, -(dt**2) / 6.0]
     vel = layout.A_block(coo, "dyn_vel")  # v_{k+1}, v_k, a_k, a_{k+1}
@@ -167,14 +220,13 @@ def _constant_rows(layout: ProblemLayout, dt: float) -> tuple[np.ndarray, np.nda
     rows = layout.rows
     l[rows["trust"]], u[rows["trust"]] = -np.inf, np.inf
     l[rows["slack"]], u[rows["slack"]] = 0.0, np.inf
-    del k
     for arr in (coo, l, u):
         arr.setflags(write=False)
     return coo, l, u
 
 
 def stopping_tail(
-    heading: np.ndarray, speed_lin: np.ndarray, cfg: RefineConfig
+    heading: np.ndarray, speed_lin: np.ndarray, cfg: RefineConfig, start_heading: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Linearisation heading (K,) [rad] and heading-cone half angles (K,) [rad] for SCP passes.
 
@@ -183,7 +235,9 @@ def stopping_tail(
     with a cone of 0: the velocity may not turn there. At low speed any lateral acceleration
     is a large curvature (kappa = a_lat / v^2), which the linearised lateral rows cannot see
     when the answer brakes harder than its linearisation; a stopping car moves straight.
-    Elsewhere the cone is cfg.max_heading_deviation_rad. Knot 0 never belongs to the tail.
+    Elsewhere the cone is cfg.max_heading_deviation_rad. Knot 0 never belongs to the tail;
+    a tail from knot 1 on (no fast knot) keeps `start_heading` [rad], the direction of the
+    pinned v_0 itself (any other would force a sideways jump within one knot).
     """
     k = heading.shape[0]
     cone = np.full(k, cfg.max_heading_deviation_rad)
@@ -193,46 +247,66 @@ def stopping_tail(
     if first >= k:
         return heading, cone
     heading = heading.copy()
-    heading[first:] = heading[first - 1]
+    heading[first:] = heading[first - 1] if first > 1 else start_heading
     cone[first:] = 0.0
     return heading, cone
 
 
+def first_linearisation(prep: PreparedSample) -> Linearisation:
+    """The first pass's: the learned plan's positions with the smoothed plan's velocities
+    (`refine/smoothing.py`), no trust region, the heading cone on (a car cannot slide
+    sideways: without it a slow answer may move across its rows' heading)."""
+    k = prep.layout.num_knots
+    return Linearisation(prep.reference.xy, prep.smooth[:, k : 2 * k].T, trust_region=False)
+
+
 def relinearise(prep: PreparedSample, linearisation: Linearisation | None = None) -> RefineProblem:
-    """The QP of a prepared sample, rows linearised at `linearisation` (None: the reference)."""
+    """The QP of a prepared sample, rows linearised at `linearisation` (None: the first
+    pass's, `first_linearisation`).
+
+    Headings are clamped to what the car can reach (`reference.reachable_heading`); the
+    lateral rows are bounded at the linearisation speed (passes >= 2: cfg.scp_speed_factor
+    times the smaller of the previous answer's and the plan's), never below the least speed
+    the car can have; the collision slots are chosen along the linearisation, the pairs the
+    previous answer overlaps first.
+    """
     cfg, layout, ref, inp = prep.cfg, prep.layout, prep.reference, prep.inp
-    cone: np.ndarray | None = None
     if linearisation is None:
-        linearisation = Linearisation(ref.xy, ref.velocity, trust_region=False)
-        heading = ref.heading
-        speed = ref.speed
-    else:
-        heading = held_heading(linearisation.velocity, ref.heading)
-        # the next answer may brake further: bound its lateral rows at a lower speed
-        speed_lin = np.hypot(linearisation.velocity[:, 0], linearisation.velocity[:, 1])
+        linearisation = first_linearisation(prep)
+    speed_lin = np.hypot(linearisation.velocity[:, 0], linearisation.velocity[:, 1])
+    raw = held_heading(linearisation.velocity, ref.heading)
+    raw[0] = prep.start_heading  # the pinned v_0's own direction anchors the rate limit
+    margin = cfg.row_margin if linearisation.trust_region else cfg.first_pass_row_margin
+    heading = reachable_heading(raw, np.maximum(speed_lin, prep.min_speed), cfg, margin)
+    speed = speed_lin
+    if linearisation.trust_region:  # an SCP pass: the next answer may brake further, so
+        # its lateral rows are bounded at a lower speed
         speed = cfg.scp_speed_factor * np.minimum(speed_lin, ref.speed)
-        heading, cone = stopping_tail(heading, speed_lin, cfg)
-        if not linearisation.heading_cone:
-            cone = None
+    heading, cone_k = stopping_tail(heading, speed_lin, cfg, prep.start_heading)
+    cone = cone_k if linearisation.heading_cone else None
+    speed = np.clip(speed, prep.min_speed, prep.max_speed)
     coo0, l0, u0 = _constant_rows(layout, cfg.knot_dt_s)
     coo, l, u = coo0.copy(), l0.copy(), u0.copy()  # noqa: E741
-    a0 = initial_accel(inp, cfg)
-    init = np.array([0.0, 0.0, inp.ego_velocity_mps[0], inp.ego_velocity_mps[1], a0[0], a0[1]])
-    l[layout.rows["initial"]] = u[layout.rows["initial"]] = init[[0, 2, 4, 1, 3, 5]]
+    l[layout.rows["initial"]] = u[layout.rows["initial"]] = prep.init
     scales = {"lat_scale": linearisation.lat_scale, "lon_scale": linearisation.lon_scale}
-    fill_kinematic_rows(coo, l, u, layout, heading, speed, cfg, cone=cone, **scales)
+    fill_kinematic_rows(coo, l, u, layout, heading, speed, cfg, cone, margin=margin, **scales)
     if linearisation.trust_region:
         tr = layout.rows["trust"]
         centre = np.concatenate([linearisation.xy[1:, 0], linearisation.xy[1:, 1]])
         l[tr], u[tr] = centre - cfg.trust_region_m, centre + cfg.trust_region_m
+    t_lin, _ = frames(heading)
+    slot_agent, slot_mode = select_slots(
+        prep.agents, linearisation.xy + cfg.ego_center_ahead_m * t_lin, cfg,
+        linearisation.priority,
+    )  # fmt: skip
     coll = fill_collision_rows(
         coo,
         l,
         u,
         layout,
         prep.agents,
-        prep.slot_agent,
-        prep.slot_mode,
+        slot_agent,
+        slot_mode,
         linearisation.xy,
         heading,
         cfg,
@@ -252,8 +326,8 @@ def relinearise(prep: PreparedSample, linearisation: Linearisation | None = None
         linearisation=linearisation,
         heading=heading,
         collision_active=coll,
-        slot_agent=prep.slot_agent,
-        slot_mode=prep.slot_mode,
+        slot_agent=slot_agent,
+        slot_mode=slot_mode,
         boundary_active=bnd,
     )
 

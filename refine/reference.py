@@ -5,14 +5,26 @@ Planning frame (x right, y forward) [m]; headings [rad] CCW from +x; K knots at 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ppad_opt.kinematics import MIN_SPEED_FOR_HEADING_MPS, DenseTrajectory, densify
 from refine.config import RefineConfig
 from refine.exceptions import RefineInputError
 from refine.inputs import RefineInput
+from refine.kinematic_rows import lateral_accel_bound
 
-__all__ = ["check_plan_length", "frames", "held_heading", "initial_accel", "tracking_reference"]
+__all__ = [
+    "check_plan_length",
+    "frames",
+    "held_heading",
+    "initial_accel",
+    "reachable_heading",
+    "tracking_reference",
+]
+
+_RELEASE_JERK_SHARE = 0.8  # [-] of the jerk limit assumed for releasing a0 (margin: knots)
 
 
 def check_plan_length(inp: RefineInput, cfg: RefineConfig) -> None:
@@ -35,22 +47,61 @@ def tracking_reference(inp: RefineInput, cfg: RefineConfig) -> DenseTrajectory:
 
 
 def initial_accel(inp: RefineInput, cfg: RefineConfig) -> np.ndarray:
-    """(2,) [m/s^2] the acceleration knot 0 is pinned to: the measured one (0 if unknown) with
-    its component along the velocity clipped to what the car can do: within the (tightened)
-    longitudinal limits, and never braking below standstill within one knot (a car at rest
-    with a braking reading, e.g. at a red light, does not reverse: that a0 would force an
-    impossible first jerk)."""
+    """(2,) [m/s^2] the acceleration knot 0 is pinned to: the measured one (0 if unknown)
+    clipped to what the car can do, so that the first jerk row can hold (it is hard):
+
+    - along the velocity (+y at rest): within the (tightened) longitudinal limits; no more
+      braking than a jerk-limited release can end at standstill, a^2 / (2 j) <= v_0 (a car at
+      rest with a braking reading, e.g. at a red light, does not reverse), and no more
+      acceleration than one can end at the speed limit;
+    - across it: within the lateral bound at v_0 (`lateral_accel_bound`, and the yaw rate
+      times v_0), so a noisy lateral reading is no impossible turn.
+    """
     a0 = np.zeros(2) if inp.ego_accel_mps2 is None else np.array(inp.ego_accel_mps2)
     v0 = inp.ego_velocity_mps
     speed = float(np.hypot(v0[0], v0[1]))
     heading = float(held_heading(v0[None], np.array([np.pi / 2]))[0])
     t = np.array([np.cos(heading), np.sin(heading)])
-    lon = float(a0 @ t)
+    n = np.array([-t[1], t[0]])
+    lon, lat = float(a0 @ t), float(a0 @ n)
     scale = 1.0 - cfg.row_margin
     lim = cfg.limits
-    lo = max(-scale * lim.max_decel_mps2, -speed / cfg.knot_dt_s)
-    clipped = min(max(lon, lo), scale * lim.max_accel_mps2)
-    return a0 + (clipped - lon) * t
+    jerk = _RELEASE_JERK_SHARE * scale * lim.max_jerk_mps3 * math.cos(math.pi / 8)
+    room = max(scale * lim.max_speed_mps - speed, 0.0)
+    lo = max(-scale * lim.max_decel_mps2, -math.sqrt(2.0 * jerk * speed))
+    hi = min(scale * lim.max_accel_mps2, math.sqrt(2.0 * jerk * room))
+    lon = min(max(lon, lo), hi)
+    b_lat = min(
+        float(lateral_accel_bound(np.array([speed]), cfg)[0]),
+        scale * lim.max_yaw_rate_rps * speed,
+    )
+    lat = min(max(lat, -b_lat), b_lat)
+    return lon * t + lat * n
+
+
+def reachable_heading(
+    heading: np.ndarray, speed: np.ndarray, cfg: RefineConfig, margin: float | None = None
+) -> np.ndarray:
+    """(K,) [rad] `heading` (K,) rate-limited from heading[0] on: from knot to knot it turns
+    by at most (1 - margin) min(max_yaw_rate, max_curvature * v_k, max_lat_accel / v_k) * dt
+    (margin: the rows', default cfg.row_margin), speed v (K,) [m/s] the linearisation's: the
+    velocity direction a car at that speed can reach within the rows. A noisy slow plan
+    whose first waypoint lies behind the ego would otherwise point the no-reversing row
+    backwards, and a slow one that turns sharply would ask a velocity with no lateral
+    acceleration to follow a rotating cone (both infeasible)."""
+    lim = cfg.limits
+    rate = np.minimum.reduce([
+        np.full(speed.shape, lim.max_yaw_rate_rps),
+        lim.max_curvature_per_m * speed,
+        lim.max_lat_accel_mps2 / np.maximum(speed, 1e-6),
+    ])  # fmt: skip
+    step = (1.0 - (cfg.row_margin if margin is None else margin)) * rate * cfg.knot_dt_s
+    out = np.empty_like(heading)
+    prev = out[0] = heading[0]
+    for k in range(1, heading.shape[0]):
+        dev = (heading[k] - prev + math.pi) % (2 * math.pi) - math.pi
+        prev = out[k] = prev + min(max(dev, -step[k]), step[k])
+    return out
 
 
 def held_heading(velocity: np.ndarray, fallback: np.ndarray) -> np.ndarray:

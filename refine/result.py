@@ -7,8 +7,9 @@ means: `ppad_opt/refine_status.py` (re-exported here).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -16,6 +17,7 @@ from ppad_opt.kinematics import KinematicReport
 from ppad_opt.refine_status import (
     ACCEPTED_STATUSES,
     STATUS_COLLISION_NOT_AVOIDED,
+    STATUS_COLLISION_UNAVOIDABLE,
     STATUS_INVALID_INPUT,
     STATUS_SOLVED,
     STATUS_SOLVED_INACCURATE,
@@ -27,10 +29,12 @@ if TYPE_CHECKING:
 __all__ = [
     "ACCEPTED_STATUSES",
     "STATUS_COLLISION_NOT_AVOIDED",
+    "STATUS_COLLISION_UNAVOIDABLE",
     "STATUS_INVALID_INPUT",
     "STATUS_SOLVED",
     "STATUS_SOLVED_INACCURATE",
     "ExactCollisions",
+    "LazyReport",
     "RefineResult",
     "ViolationReport",
     "accepted_status",
@@ -70,6 +74,8 @@ class ViolationReport:
     boundary_knots: knots where the ego footprint crosses a road-boundary polyline.
     exact: the python-fcl checks of the same trajectory (discrete and continuous between
         knots, `refine/exact_report.py`) when cfg.fcl_report, else None.
+    colliding_pairs: (A, M) bool the (agent, mode) pairs overlapped at some knot (None when
+        not computed).
     """
 
     kinematics: KinematicReport | None
@@ -77,6 +83,7 @@ class ViolationReport:
     max_penetration_m: float
     boundary_knots: int
     exact: ExactCollisions | None = None
+    colliding_pairs: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     @property
     def collides(self) -> bool:
@@ -90,11 +97,40 @@ class ViolationReport:
         return kin or self.collision_knots > 0 or self.boundary_knots > 0
 
 
-def accepted_status(status: str, after: ViolationReport) -> str:
-    """The status of an accepted answer: the solver's `status`, or
-    `STATUS_COLLISION_NOT_AVOIDED` when its knots still overlap a considered predicted agent
-    box (`after.collision_knots`), so no accepted collision reads as a clean "solved"."""
-    return STATUS_COLLISION_NOT_AVOIDED if after.collides else status
+def accepted_status(status: str, after: ViolationReport, unavoidable: bool = False) -> str:
+    """The status of an accepted answer: the solver's `status`, or, when its knots still
+    overlap a considered predicted agent box (`after.collision_knots`),
+    `STATUS_COLLISION_UNAVOIDABLE` if no escape of the ego is collision free (`unavoidable`,
+    `refine/unavoidable.py`), else `STATUS_COLLISION_NOT_AVOIDED`: no accepted
+    collision reads as a clean "solved"."""
+    if not after.collides:
+        return status
+    return STATUS_COLLISION_UNAVOIDABLE if unavoidable else STATUS_COLLISION_NOT_AVOIDED
+
+
+class LazyReport:
+    """A `ViolationReport` computed on first use: the learned plan's checks are a diagnostic
+    of the input, so `Refiner.refine` does not spend its time on them unless a pass needs
+    them (a "solved inaccurate" post-check) or a caller reads `violations_before`. Pickles as
+    the computed report."""
+
+    def __init__(self, compute: Callable[[], ViolationReport]) -> None:
+        self._compute: Callable[[], ViolationReport] | None = compute
+        self._value: ViolationReport | None = None
+
+    def get(self) -> ViolationReport:
+        """The report (computed once)."""
+        if self._value is None:
+            assert self._compute is not None
+            self._value, self._compute = self._compute(), None
+        return self._value
+
+    def __reduce__(self) -> tuple[Callable[[ViolationReport], ViolationReport], tuple[Any]]:
+        return _identity, (self.get(),)
+
+
+def _identity(report: ViolationReport) -> ViolationReport:
+    return report
 
 
 @dataclass(frozen=True)
@@ -108,7 +144,8 @@ class RefineResult:
     plan_xy: (T, 2) [m] the 0.5 s resampling (xy at k = 5, 10, ..., 30); on fallback the input
         plan unchanged.
     found: True iff the QP answer was accepted (status "solved", "solved inaccurate" that
-        passed the post-check, or "collision not avoided"); False = fallback to the input plan.
+        passed the post-check, "collision not avoided" or "collision unavoidable"); False =
+        fallback to the input plan.
     status: accepted: the accepted pass's status ("solved", "solved inaccurate"; the nlp
         backend: ipopt's), or `STATUS_COLLISION_NOT_AVOIDED` when the answer still overlaps a
         predicted agent at some knot (`accepted_status`); fallback: OSQP's status of the last
@@ -125,7 +162,8 @@ class RefineResult:
         soft row held).
     max_hard_row_violation: [row units] the largest violation of the accepted QP's hard rows by
         its solution, computed from the matrices (NaN when nothing was solved).
-    violations_before / violations_after: the input plan's / the returned trajectory's checks.
+    before_report: the input plan's checks (`violations_before`), possibly deferred
+        (`LazyReport`); violations_after: the returned trajectory's checks.
     fcl_time_s: [s] the python-fcl checks (cfg.fcl_report; not in `total_time_s`).
     problem: the `RefineProblem` of the accepted pass (on fallback: of the last pass built;
         None when nothing was built), for benches: `objective` belongs to it.
@@ -146,7 +184,7 @@ class RefineResult:
     objective: float
     slack_used: float
     max_hard_row_violation: float
-    violations_before: ViolationReport
+    before_report: ViolationReport | LazyReport = field(repr=False, compare=False)
     violations_after: ViolationReport
     pass_statuses: tuple[str, ...] = ()
     problem: RefineProblem | None = field(default=None, repr=False, compare=False)
@@ -163,6 +201,12 @@ class RefineResult:
             raise ValueError(f"RefineResult.plan_xy: expected (T, 2), got {self.plan_xy.shape}")
         if self.found != (self.fallback_reason is None):
             raise ValueError("RefineResult: fallback_reason must be None exactly when found")
+
+    @property
+    def violations_before(self) -> ViolationReport:
+        """The input plan's checks (computed on first use when deferred)."""
+        b = self.before_report
+        return b.get() if isinstance(b, LazyReport) else b
 
     @property
     def total_time_s(self) -> float:

@@ -2,9 +2,11 @@
 
 - status_counts: the plans' `refine_status` by kind: "solved", "solved inaccurate" (accepted
   after the post-check), "collision not avoided" (accepted, kinematically feasible, but still
-  overlapping a predicted agent), "fallback: <why>" (the reason's first clause; the refined
-  plan is then the raw one); fallback_rate = fallbacks / samples; collision_not_avoided: the
-  accepted samples whose refined plan still collides (`ppad_opt/refine_status.py`);
+  overlapping a predicted agent that some plan could escape), "collision unavoidable" (the
+  same, with an agent no plan can escape), "fallback: <why>" (the reason's first clause; the
+  refined plan is then the raw one); fallback_rate = fallbacks / samples;
+  collision_not_avoided / collision_unavoidable: the accepted samples whose refined plan still
+  collides, counted apart (`ppad_opt/refine_status.py`);
 - l2_shift_m: per sample, the mean over the T steps of |refined - raw| [m] (0 for fallbacks);
   mean / median / max over all samples and over the accepted ones;
 - kinematics_accepted: the samples whose refinement was accepted, how many of them still
@@ -26,7 +28,11 @@ from typing import Any
 import numpy as np
 
 from ppad_opt.kinematics import KINEMATIC_QUANTITIES, KinematicReport
-from ppad_opt.refine_status import FALLBACK_PREFIX, STATUS_COLLISION_NOT_AVOIDED
+from ppad_opt.refine_status import (
+    FALLBACK_PREFIX,
+    STATUS_COLLISION_NOT_AVOIDED,
+    STATUS_COLLISION_UNAVOIDABLE,
+)
 
 __all__ = ["FALLBACK_PREFIX", "predicted_summary", "refine_summary", "refine_times", "status_kind"]
 
@@ -78,6 +84,7 @@ def refine_summary(
         "fallbacks": n - int(sum(accepted)),
         "fallback_rate": (n - sum(accepted)) / n if n else None,
         "collision_not_avoided": sum(s == STATUS_COLLISION_NOT_AVOIDED for s in statuses),
+        "collision_unavoidable": sum(s == STATUS_COLLISION_UNAVOIDABLE for s in statuses),
         "l2_shift_m": {
             "all": _stats(shifts_m),
             "accepted": _stats([d for d, ok in zip(shifts_m, accepted, strict=True) if ok]),

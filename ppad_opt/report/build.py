@@ -139,7 +139,8 @@ def _refine_blocks(res: EvalResult) -> list[Block]:
         Text(
             f"{r['samples']} samples: {r['accepted']} refined plans accepted "
             f"({r['collision_not_avoided']} of them still colliding with a predicted "
-            f"agent: collision not avoided), {r['fallbacks']} "
+            f"agent: collision not avoided; {r.get('collision_unavoidable', 0)} colliding "
+            f"with one no plan can escape: collision unavoidable), {r['fallbacks']} "
             f"fell back to the raw plan (fallback rate {_pct(r['fallback_rate'])}%). Refine "
             f"time per sample: median {_num(ms['median'], 1)} ms, p95 {_num(ms['p95'], 1)} ms. "
             f"L2 shift refined vs raw: mean {_num(shift['mean'])} m, max {_num(shift['max'])} m. "

@@ -34,6 +34,7 @@ import numpy as np
 
 from refine.backends.ipopt_reference import IpoptQpReference
 from refine.config import RefineConfig
+from refine.layout import SOFT_ROW_SCALE
 from refine.problem import RefineProblem
 from refine.reference import held_heading
 
@@ -71,7 +72,7 @@ def row_half_planes(
     """The soft rows of `family` ("collision" or "boundary") as heading-free half-planes.
 
     Returns h (R, K-1, 2) unit normals, base (R, K-1) [m] and active (R, K-1) bool, R = S
-    slots or 2 sides, such that the row reads h . p_k + ahead (h . t_k) - r_k(h) + s >= base
+    slots or 2 R boundary rows (side, row), such that h . p_k + ahead (h . t_k) - r_k(h) + s >= base
     (`refine/collision_rows.py`, `refine/boundary_rows.py`): base = l + ahead (h . t_lin) -
     r_lin(h) with the linearisation heading of the problem."""
     lay = problem.layout
@@ -82,8 +83,8 @@ def row_half_planes(
     ks = np.tile(np.arange(1, k), r)
     hx = np.asarray(a[np.arange(a.shape[0]), lay.p[0, ks]]).reshape(r, k - 1)
     hy = np.asarray(a[np.arange(a.shape[0]), lay.p[1, ks]]).reshape(r, k - 1)
-    h = np.stack([hx, hy], axis=-1)
-    low = problem.l[rows].reshape(r, k - 1)
+    h = np.stack([hx, hy], axis=-1) / SOFT_ROW_SCALE  # the rows are in SOFT_ROW_SCALE units
+    low = problem.l[rows].reshape(r, k - 1) / SOFT_ROW_SCALE
     active = np.isfinite(low)
     t = np.stack([np.cos(problem.heading[1:]), np.sin(problem.heading[1:])], axis=-1)
     n = np.stack([-t[:, 1], t[:, 0]], axis=-1)
@@ -110,23 +111,23 @@ class NlpSolver:
         self.tol = tol
         self.max_iter = max_iter
         self.options = dict(options or {})
-        self._built: dict[int, tuple[ca.Function, np.ndarray, np.ndarray, int]] = {}
+        self._built: dict[tuple[int, int], tuple[ca.Function, np.ndarray, np.ndarray, int]] = {}
 
     # ---------------------------------------------------------------- model
-    def _build(self, s: int) -> tuple[ca.Function, np.ndarray, np.ndarray, int]:
+    def _build(self, s: int, rb: int) -> tuple[ca.Function, np.ndarray, np.ndarray, int]:
         cfg, lim = self.cfg, self.cfg.limits
         k, dt = cfg.num_knots, cfg.knot_dt_s
         hl, hw, ahead = 0.5 * cfg.ego_length_m, 0.5 * cfg.ego_width_m, cfg.ego_center_ahead_m
         X, Y, PSI, V, KAP, ACC = (ca.SX.sym(nm, k) for nm in ("x", "y", "psi", "v", "kappa", "a"))
         SIG = ca.SX.sym("sigma", k - 1)
-        SL = ca.SX.sym("slack", s + 2)
-        E = ca.SX.sym("e", 2)
-        w = ca.vertcat(X, Y, PSI, V, KAP, ACC, SIG, SL, E)
+        SL = ca.SX.sym("slack", s + 2, k - 1)
+        w = ca.vertcat(X, Y, PSI, V, KAP, ACC, SIG, ca.vec(SL))
+        groups = s + 2 * rb  # row groups: the slots, then (side, row) of the boundary
         ref = ca.SX.sym("ref", k, 3)  # x, y, heading of the tracking reference
         init = ca.SX.sym("init", 5)  # psi0, v0, kappa0, a0 (lon), unused
-        hp = ca.SX.sym("h", s + 2, 2 * (k - 1))  # half-plane normals (x block, y block)
-        base = ca.SX.sym("base", s + 2, k - 1)
-        act = ca.SX.sym("act", s + 2, k - 1)
+        hp = ca.SX.sym("h", groups, 2 * (k - 1))  # half-plane normals (x block, y block)
+        base = ca.SX.sym("base", groups, k - 1)
+        act = ca.SX.sym("act", groups, k - 1)
         par = ca.vertcat(ca.vec(ref), init, ca.vec(hp), ca.vec(base), ca.vec(act))
         c, sn = ca.cos(PSI), ca.sin(PSI)
         ax_vec = ACC * c - V**2 * KAP * sn  # Cartesian acceleration (K,)
@@ -162,17 +163,17 @@ class NlpSolver:
         add(V[i1] * KAP[i1], -sc * lim.max_yaw_rate_rps, sc * lim.max_yaw_rate_rps)
         jx = (ax_vec[i1] - ax_vec[i0]) / dt
         jy = (ay_vec[i1] - ay_vec[i0]) / dt
-        add((jx[0] - E[0]) ** 2 + (jy[0] - E[1]) ** 2, 0.0, (sc * lim.max_jerk_mps3) ** 2)
-        add(jx[1:] ** 2 + jy[1:] ** 2, 0.0, (sc * lim.max_jerk_mps3) ** 2)
+        add(jx**2 + jy**2, 0.0, (sc * lim.max_jerk_mps3) ** 2)
         # soft half-planes at the model heading
         t_x, t_y = c[i1].T, sn[i1].T  # (1, K-1)
-        for r in range(s + 2):
+        for r in range(groups):
+            slack = SL[r if r < s else s + (r - s) // rb, :]  # a knot's boundary rows share it
             hx, hy = hp[r, : k - 1], hp[r, k - 1 :]
             ht = hx * t_x + hy * t_y
             hn = -hx * t_y + hy * t_x
             proj = hl * ca.sqrt(ht**2 + _ABS_EPS2) + hw * ca.sqrt(hn**2 + _ABS_EPS2)
             row = hx * X[i1].T + hy * Y[i1].T + ahead * ht - proj - base[r, :]
-            add((act[r, :] * row + SL[r]).T, 0.0, np.inf)
+            add((act[r, :] * row + slack).T, 0.0, np.inf)
         # cost
         tr = ca.cos(ref[1:, 2]), ca.sin(ref[1:, 2])
         ex, ey = X[i1] - ref[1:, 0], Y[i1] - ref[1:, 1]
@@ -181,8 +182,7 @@ class NlpSolver:
         cost = cfg.w_track_lon * ca.sumsqr(e_lon) + cfg.w_track_lat * ca.sumsqr(e_lat)
         cost += cfg.w_accel * (ca.sumsqr(ax_vec[i1]) + ca.sumsqr(ay_vec[i1]))
         cost += cfg.w_jerk * (ca.sumsqr(jx) + ca.sumsqr(jy))
-        cost += cfg.w_slack * ca.sumsqr(SL) + cfg.w_slack_linear * ca.sum1(SL)
-        cost += cfg.w_initial_jerk_slack * ca.sumsqr(E)
+        cost += cfg.w_slack * ca.sumsqr(SL) + cfg.w_slack_linear * ca.sum1(ca.vec(SL))
         opts: dict[str, Any] = {
             "print_time": False,
             "ipopt.print_level": 0,
@@ -213,22 +213,23 @@ class NlpSolver:
         (K, 2) optional initial guess (e.g. the QP answer; default: the tracking reference).
         """
         cfg, lim = self.cfg, self.cfg.limits
-        s = problem.layout.num_slots
-        if s not in self._built:
-            self._built[s] = self._build(s)
-        solver, lbg, ubg, nw = self._built[s]
+        s, rb = problem.layout.num_slots, problem.layout.boundary_rows
+        if (s, rb) not in self._built:
+            self._built[(s, rb)] = self._build(s, rb)
+        solver, lbg, ubg, nw = self._built[(s, rb)]
         ref = problem.reference
         v0 = ref.velocity[0]
         psi0 = float(held_heading(v0[None], ref.heading[:1])[0])
         speed0 = float(np.hypot(*v0))
         t0v, n0v = np.array([np.cos(psi0), np.sin(psi0)]), np.array([-np.sin(psi0), np.cos(psi0)])
-        acc0 = np.zeros(2) if ego_accel_mps2 is None else np.asarray(ego_accel_mps2, float)
-        a0 = float(np.clip(acc0 @ t0v, -lim.max_decel_mps2, lim.max_accel_mps2))
+        del ego_accel_mps2  # the QP's pinned (clipped) a_0 is used, so both start alike
+        acc0 = problem.l[problem.layout.rows["initial"]][[2, 5]]
+        a0 = float(acc0 @ t0v)
         kap0 = float(acc0 @ n0v) / speed0**2 if speed0 >= 0.5 else 0.0
         kap0 = float(np.clip(kap0, -lim.max_curvature_per_m, lim.max_curvature_per_m))
         h_c, b_c, a_c = row_half_planes(problem, "collision", cfg)
         h_b, b_b, a_b = row_half_planes(problem, "boundary", cfg)
-        h = np.concatenate([h_c, h_b])  # (S + 2, K-1, 2)
+        h = np.concatenate([h_c, h_b])  # (S + 2 R, K-1, 2)
         hmat = np.concatenate([h[..., 0], h[..., 1]], axis=1)
         par = np.concatenate([
             np.column_stack([ref.xy, ref.heading]).reshape(-1, order="F"),
@@ -252,7 +253,7 @@ class NlpSolver:
     def _lbx(self, nw: int, s: int) -> np.ndarray:
         k = self.cfg.num_knots
         lbx = np.full(nw, -np.inf)
-        lbx[6 * k + (k - 1) : 6 * k + (k - 1) + s + 2] = 0.0
+        lbx[7 * k - 1 : 7 * k - 1 + (s + 2) * (k - 1)] = 0.0
         return lbx
 
     def _guess(
@@ -295,7 +296,7 @@ class NlpSolver:
             lon_accel=acc,
             velocity=v[:, None] * t,
             accel=acc[:, None] * t + (v**2 * kap)[:, None] * n,
-            slack=w[7 * k - 1 : 7 * k - 1 + s + 2],
+            slack=w[7 * k - 1 : 7 * k - 1 + (s + 2) * (k - 1)].reshape(s + 2, k - 1, order="F"),
             found=found,
             status=str(stats.get("return_status", "error")),
             objective=obj,

@@ -6,7 +6,8 @@ exact nonlinear kinematic limits instead of the linearised rows. It is the slow,
 counterpart of the OSQP path: the same `RefineResult`, the same independent checks and the
 same fallback rules (ipopt not converged, or its answer past a limit by more than
 cfg.accept_tolerance -> the learned plan comes back with the status and the reason; an
-accepted answer that still overlaps a predicted agent reads "collision not avoided").
+accepted answer that still overlaps a predicted agent reads "collision not avoided", or
+"collision unavoidable" when no plan can escape it, `refine/unavoidable.py`).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from refine.inputs import RefineInput
 from refine.problem import prepare_sample, relinearise
 from refine.result import RefineResult, accepted_status
 from refine.solver import Refiner
+from refine.unavoidable import no_escape
 
 __all__ = ["NlpRefiner"]
 
@@ -83,6 +85,7 @@ class NlpRefiner(Refiner):
                 prob,
             )
         stride = cfg.knots_per_waypoint
+        unavoidable = report.collides and no_escape(inp, prep.agents, cfg)
         return RefineResult(
             t_s=dense.t,
             xy=dense.xy,
@@ -90,7 +93,7 @@ class NlpRefiner(Refiner):
             accel_mps2=dense.accel,
             plan_xy=dense.xy[stride::stride].copy(),
             found=True,
-            status=accepted_status(status, report),
+            status=accepted_status(status, report, unavoidable),
             fallback_reason=None,
             scp_passes=1,
             iterations=sol.iterations,
@@ -99,7 +102,7 @@ class NlpRefiner(Refiner):
             objective=sol.objective + prob.cost_constant,
             slack_used=float(np.maximum(sol.slack, 0.0).max(initial=0.0)),
             max_hard_row_violation=excess,
-            violations_before=before,
+            before_report=before,
             violations_after=report,
             pass_statuses=(status,),
             problem=prob,

@@ -16,8 +16,8 @@ import osqp
 import scipy.sparse as sp
 
 from refine.config import RefineConfig
+from refine.osqp_workspace import osqp_settings, solve_to_rows
 from refine.problem import RefineProblem
-from refine.solver import osqp_settings, solve_to_rows
 
 __all__ = ["QpSolve", "bare_osqp_solve", "full_hessian", "osqp_settings"]
 

@@ -24,7 +24,7 @@ import scipy.sparse as sp
 from refine.backends.qp_solve import QpSolve, full_hessian, osqp_settings
 from refine.config import RefineConfig
 from refine.exceptions import RefineConfigError
-from refine.problem import RefineProblem
+from refine.problem import PreparedSample, RefineProblem
 from refine.solver import Refiner
 
 __all__ = [
@@ -151,8 +151,9 @@ class QpsolversRefiner(Refiner):
         super().reset()
         self._last = None
 
-    def _solve(self, prob: RefineProblem) -> tuple[np.ndarray, str, int, int]:
-        """One pass through qpsolvers: (z, status string, OSQP-style status value, iters)."""
+    def _solve(self, prob: RefineProblem, prep: PreparedSample) -> tuple[np.ndarray, str, int, int]:
+        """One pass through qpsolvers: (z, status string, OSQP-style status value, iters);
+        a cold pass starts from the solver's own default (`prep` is not used)."""
         init = self._last if (self._last is not None and not self._cold) else None
         init = init if init is not None and init.shape == (prob.layout.n,) else None
         res = solve_with_qpsolvers(prob, self.solver, self.cfg, init, self.solver_kwargs)

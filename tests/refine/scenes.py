@@ -251,8 +251,7 @@ def overlap_knots(xy: np.ndarray, velocity: np.ndarray, inp: RefineInput, agent:
 
 def solution_vector(result: RefineResult) -> np.ndarray:
     """(n,) the QP variables of a solved result, rebuilt from its states: p, v, a from the
-    arrays; the first-jerk slack e the part of the first jerk outside the jerk rows' inscribed
-    circle; each collision / boundary slack the least that satisfies its rows (all >= 0)."""
+    arrays; each collision / boundary slack the least that satisfies its rows (all >= 0)."""
     prob = result.problem
     assert prob is not None
     lay = prob.layout
@@ -261,18 +260,13 @@ def solution_vector(result: RefineResult) -> np.ndarray:
         z[lay.p[c]] = result.xy[:, c]
         z[lay.v[c]] = result.velocity_mps[:, c]
         z[lay.a[c]] = result.accel_mps2[:, c]
-    rows = lay.rows["jerk0"]
-    radius = min(prob.u[rows].min(), -prob.l[rows].max())
-    j0 = (result.accel_mps2[1] - result.accel_mps2[0]) / (result.t_s[1] - result.t_s[0])
-    norm = float(np.hypot(*j0))
-    z[lay.e] = j0 * max(0.0, 1.0 - radius / norm) if norm > 0 else 0.0
     az = prob.A @ z
     for family, slack in (("collision", lay.s_coll), ("boundary", lay.s_bnd)):
         r = lay.rows[family]
-        if slack.shape[0] == 0:
+        if slack.size == 0:
             continue
-        need = np.maximum(prob.l[r] - az[r], 0.0).reshape(slack.shape[0], -1)
-        z[slack] = need.max(axis=1, initial=0.0)
+        need = np.maximum(prob.l[r] - az[r], 0.0).reshape(slack.shape[0], -1, slack.shape[1])
+        z[slack] = need.max(axis=1)  # rows sharing a slack: the most any of them needs
     return z
 
 
@@ -284,24 +278,37 @@ def hard_row_violation(result: RefineResult) -> float:
     return float(v.max(initial=0.0)) if np.isfinite(v).all() else float("inf")
 
 
-def possible_accel(inp: RefineInput, limits: KinematicLimits, margin: float, dt_s: float = 0.1):
-    """(2,) the measured ego acceleration (0 when None) with its component along the velocity
-    (+y at rest) clipped to [-(1 - margin) max_decel, (1 - margin) max_accel] and to no more
-    braking than stops the car within one knot dt_s: what a car can actually do now."""
+def possible_accel(
+    inp: RefineInput, limits: KinematicLimits, margin: float, floor_mps2: float = 0.002
+):
+    """(2,) the measured ego acceleration (0 when None) clipped to what a car can do now, with
+    every limit times (1 - margin): along the velocity (+y at rest) within [-max_decel,
+    max_accel], braking no harder than a release at 80% of the jerk octagon's radius ends at
+    standstill (a^2 / 2j <= v), accelerating no harder than one ends at max_speed; across it
+    within max(min(max_lat, kappa v^2), floor) and the yaw rate times v."""
     a0 = np.zeros(2) if inp.ego_accel_mps2 is None else np.asarray(inp.ego_accel_mps2, float)
     v0 = np.asarray(inp.ego_velocity_mps, float)
     speed = float(np.hypot(*v0))
     t = v0 / speed if speed >= 0.5 else np.array([0.0, 1.0])
-    lon = float(a0 @ t)
-    lo = max(-(1 - margin) * limits.max_decel_mps2, -speed / dt_s)
-    return a0 + (min(max(lon, lo), (1 - margin) * limits.max_accel_mps2) - lon) * t
+    n = np.array([-t[1], t[0]])
+    k = 1.0 - margin
+    jerk = 0.8 * k * limits.max_jerk_mps3 * np.cos(np.pi / 8)
+    lo = max(-k * limits.max_decel_mps2, -np.sqrt(2 * jerk * speed))
+    room = max(k * limits.max_speed_mps - speed, 0.0)
+    hi = min(k * limits.max_accel_mps2, np.sqrt(2 * jerk * room))
+    lat_bound = max(k * min(limits.max_lat_accel_mps2, limits.max_curvature_per_m * speed**2),
+                    floor_mps2)  # fmt: skip
+    lat_bound = min(lat_bound, k * limits.max_yaw_rate_rps * speed)
+    lon = float(np.clip(a0 @ t, lo, hi))
+    lat = float(np.clip(a0 @ n, -lat_bound, lat_bound))
+    return lon * t + lat * n
 
 
 def start_error(inp: RefineInput, result: RefineResult, cfg: RefineConfig | None = None) -> float:
     """Largest |difference| of the result's knot-0 position, velocity and acceleration from
     (0, 0), the ego velocity and the physically possible ego acceleration (`possible_accel`)."""
     cfg = cfg if cfg is not None else RefineConfig()
-    a0 = possible_accel(inp, cfg.limits, cfg.row_margin, cfg.knot_dt_s)
+    a0 = possible_accel(inp, cfg.limits, cfg.row_margin, cfg.lat_accel_floor_mps2)
     return float(
         max(
             np.abs(result.xy[0]).max(),

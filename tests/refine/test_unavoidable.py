@@ -1,9 +1,12 @@
-"""A collision the refiner could not avoid never reads as a clean "solved" (issue 13, case 17).
+"""A collision the refiner could not avoid never reads as a clean "solved" (issue 13, case 17;
+issue 17 item 4: unavoidable ones apart).
 
 Named scenes: a car forecast on top of the ego, standing or riding along with it at the ego's
 5 m/s. The collision rows are soft, so the QP is solved and its answer meets every kinematic
-limit: the plan is accepted (it is the best the limits allow) with the status "collision not
-avoided", and `ppad refine` / `ppad eval` / `ppad report` count it as such.
+limit: the plan is accepted (it is the best the limits allow) with the status "collision
+unavoidable" (no brake / hold / accelerate escape clears the box), and `ppad refine` /
+`ppad eval` / `ppad report` count it as such. A stopped car 12 m ahead with no collision rows
+(collision_slots 0) is avoidable (braking clears it): "collision not avoided".
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ from refine import RefineConfig, RefineInput, Refiner
 from tests.planners.tiny_cache import convert_tiny_world
 from tests.refine import scenes
 
-STATUS = "collision not avoided"
+STATUS = "collision unavoidable"
 
 
 def car_riding_on_the_ego_5mps() -> RefineInput:
@@ -39,7 +42,7 @@ def car_standing_on_the_ego_plan_5mps() -> RefineInput:
 
 
 @pytest.mark.parametrize("scene", [car_riding_on_the_ego_5mps, car_standing_on_the_ego_plan_5mps])
-def test_an_agent_on_the_ego_is_reported_as_a_collision_not_avoided(scene) -> None:
+def test_an_agent_on_the_ego_is_reported_as_a_collision_unavoidable(scene) -> None:
     inp = scene()
     res = Refiner(RefineConfig()).refine(inp)
     # independent of the refiner's checks: the returned knots still overlap the car's box
@@ -55,6 +58,16 @@ def test_an_agent_on_the_ego_is_reported_as_a_collision_not_avoided(scene) -> No
     assert not res.violations_after.kinematics.any_violation
     assert res.slack_used > 0
     assert set(res.pass_statuses) <= {"solved", "solved inaccurate"}
+
+
+def test_an_avoidable_collision_left_without_rows_is_not_avoided() -> None:
+    """collision_slots 0: the QP has no collision rows and drives into the stopped car 12 m
+    ahead; braking would have cleared it, so the status is "collision not avoided"."""
+    inp = scenes.stopped_car_12m_plan_5mps()
+    res = Refiner(RefineConfig(collision_slots=0)).refine(inp)
+    assert res.found and res.violations_after.collision_knots > 0
+    assert scenes.overlap_knots(res.xy, res.velocity_mps, inp) > 0
+    assert res.status == "collision not avoided"
 
 
 def test_an_avoidable_collision_stays_solved() -> None:
@@ -78,11 +91,11 @@ def _riding_forecast(plan_xy: np.ndarray) -> AgentForecasts:
     )
 
 
-def test_refine_eval_and_report_count_a_collision_not_avoided(
+def test_refine_eval_and_report_count_a_collision_unavoidable(
     tiny_world: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """Sample 0 of the tiny val split gets a forecast riding on its plan: the plans file, the
-    console, metrics.json and the report all say "collision not avoided" for it."""
+    console, metrics.json and the report all say "collision unavoidable" for it."""
     from ppad_opt.report import build_report
 
     cache = convert_tiny_world(tiny_world, tmp_path / "val", "mini_val")
@@ -107,14 +120,11 @@ def test_refine_eval_and_report_count_a_collision_not_avoided(
 
     report = build_report(cache, out, tmp_path / "report", worst=0, progress=False, camera=False)
     r = report.evaluation.metrics["refine"]
-    assert r["status_counts"][STATUS] == 1 and r["collision_not_avoided"] == 1
+    assert r["status_counts"][STATUS] == 1 and r["collision_unavoidable"] == 1
+    assert r["collision_not_avoided"] == 0
     assert r["accepted"] == len(refined) - r["fallbacks"]
     summary = report.markdown.read_text()
     assert f"| {STATUS} | 1 |" in summary
-    assert "1 of them still colliding with a predicted agent" in summary
-    assert (
-        json.loads((tmp_path / "report" / "eval" / "metrics.json").read_text())["refine"][
-            "collision_not_avoided"
-        ]
-        == 1
-    )
+    assert "1 colliding with one no plan can escape: collision unavoidable" in summary
+    metrics = json.loads((tmp_path / "report" / "eval" / "metrics.json").read_text())["refine"]
+    assert metrics["collision_unavoidable"] == 1 and metrics["collision_not_avoided"] == 0

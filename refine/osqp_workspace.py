@@ -1,0 +1,119 @@
+"""The persistent OSQP workspace of the `Refiner` and the solve rule every OSQP call follows.
+
+One `osqp.OSQP` is set up per sparsity pattern (which depends on the config only) and then
+only updated (q, l, u, Px, Ax): no new workspace per sample. SCP passes warm-start from the
+previous pass; each sample starts from the smoothed plan (`refine/smoothing.py`, dual 0)
+with the initial rho, so its result does not depend on the samples solved before it. The
+rho reset refactorises the KKT matrix, so it is done only when adaptive rho moved rho
+(`osqp` `info.rho_updates`); rho updates come every cfg.osqp_adaptive_rho_interval
+iterations (OSQP's default times them by a share of the setup time, which would make an
+answer depend on the clock).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import osqp
+
+from refine.config import RefineConfig
+from refine.problem import PreparedSample, RefineProblem
+
+__all__ = ["OsqpWorkspace", "osqp_settings", "solve_to_rows"]
+
+_NO_TIME_LIMIT_S = 1e10  # OSQP's default: effectively off
+_RHO0 = 0.1  # OSQP's default initial ADMM step; reset per sample (adaptive rho moves it)
+
+
+def osqp_settings(cfg: RefineConfig) -> dict[str, object]:
+    """The `osqp.OSQP.setup` settings of a config (names of osqp >= 1.0)."""
+    return {
+        "verbose": False,
+        "rho": _RHO0,
+        "eps_abs": cfg.eps_abs,
+        "eps_rel": cfg.eps_rel,
+        "polishing": cfg.polishing,
+        "alpha": cfg.osqp_alpha,
+        "adaptive_rho_interval": cfg.osqp_adaptive_rho_interval,
+        "adaptive_rho_tolerance": cfg.osqp_adaptive_rho_tolerance,
+        "max_iter": cfg.max_iter,
+        "time_limit": cfg.time_limit_s if cfg.time_limit_s > 0 else _NO_TIME_LIMIT_S,
+        "warm_starting": True,
+    }
+
+
+def solve_to_rows(solver: osqp.OSQP, prob: RefineProblem, cfg: RefineConfig) -> tuple[Any, int]:
+    """`solver.solve()`, continued from where it stopped with eps / 10 (then, if still
+    needed, eps / 100) while OSQP's (relative) tolerances are met but a hard row is still
+    violated by more than cfg.accept_tolerance. An answer whose hard rows hold is kept as it
+    is, polished or not: its cost is within eps of the optimum and the checks that follow
+    look at the rows, not at OSQP's residuals. Returns (OSQP's result, iterations of all
+    solves)."""
+    res = solver.solve(raise_error=False)
+    iters = int(res.info.iter)
+    tightened = False
+    for factor in (0.1, 0.01):
+        x = np.asarray(res.x, dtype=np.float64)
+        if res.info.status_val not in (1, 2) or not np.isfinite(x).all():
+            break
+        if prob.max_hard_row_violation(x) <= cfg.accept_tolerance:
+            break
+        solver.update_settings(eps_abs=factor * cfg.eps_abs, eps_rel=factor * cfg.eps_rel)
+        tightened = True
+        res = solver.solve(raise_error=False)
+        iters += int(res.info.iter)
+    if tightened:
+        solver.update_settings(eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel)
+    return res, iters
+
+
+class OsqpWorkspace:
+    """One persistent `osqp.OSQP` (module docstring). Not thread-safe."""
+
+    def __init__(self, cfg: RefineConfig) -> None:
+        self.cfg = cfg
+        self.solver: osqp.OSQP | None = None
+        self._pattern: tuple[int, int, int] | None = None
+        self.rho_moved = False  # adaptive rho changed rho since the last reset
+
+    def reset(self) -> None:
+        """Forget the workspace (the next solve sets it up afresh)."""
+        self.solver, self._pattern, self.rho_moved = None, None, False
+
+    def start_sample(self) -> None:
+        """Back to the initial rho (only when adaptive rho moved it)."""
+        if self.solver is not None and self.rho_moved:
+            self.solver.update_settings(rho=_RHO0)
+        self.rho_moved = False
+
+    def solve(
+        self, prob: RefineProblem, prep: PreparedSample, cold: bool
+    ) -> tuple[np.ndarray, str, int, int]:
+        """Solve `prob` (`solve_to_rows`): (z, status string, status value, iterations). cold:
+        a new sample or a restart: its cost is loaded and the solve starts from the smoothed
+        plan (`reference_start`); otherwise only the rows change and it warm-starts."""
+        if self.solver is None or self._pattern != prob.layout.pattern_key:
+            self.solver = osqp.OSQP()
+            self.solver.setup(prob.P, prob.q, prob.A, prob.l, prob.u, **osqp_settings(self.cfg))
+            self._pattern = prob.layout.pattern_key
+            cold = True
+        # always through `update` (also right after setup): then the workspace, and so the
+        # answer, depend on this problem's data only, to the last bit
+        if cold:  # a new sample: its cost (P, q) is new; SCP passes keep it
+            self.solver.update(q=prob.q, l=prob.l, u=prob.u, Px=prob.P_data, Ax=prob.A_data)
+            self.solver.warm_start(x=reference_start(prep), y=np.zeros(prob.layout.m))
+        else:
+            self.solver.update(l=prob.l, u=prob.u, Ax=prob.A_data)
+        res, iters = solve_to_rows(self.solver, prob, self.cfg)
+        info = res.info
+        self.rho_moved = self.rho_moved or int(info.rho_updates) > 0
+        z = np.asarray(res.x, dtype=np.float64)
+        return z, str(info.status), int(info.status_val), iters
+
+
+def reference_start(prep: PreparedSample) -> np.ndarray:
+    """(n,) primal start: the smoothed plan's states (`refine/smoothing.py`), slacks 0."""
+    z = np.zeros(prep.layout.n)
+    z[: 6 * prep.layout.num_knots] = prep.smooth.reshape(-1)  # p, v, a of x, then of y
+    return z

@@ -1,0 +1,134 @@
+"""One SCP pass's answer: accepted or rejected, and the checks the loop decides by.
+
+A pass is accepted when OSQP says "solved" or "solved inaccurate", its solution is finite
+and violates no hard row by more than cfg.accept_tolerance (recomputed from the matrices
+after knot 0 is set to the pinned state and the slacks to what the positions need,
+`settle_slacks`), and, for "solved inaccurate" only, it overlaps predicted agents at no more
+knots than the learned plan does. An accepted pass carries its independent checks
+(`refine/checks.py`) and, when its knots meet every kinematic limit, the same check every
+10 ms between them (`refine/between_knots.py`): `Pass.feasible` needs both.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ppad_opt.kinematics import (
+    DenseTrajectory,
+    KinematicReport,
+    check_kinematics,
+    dense_from_states,
+)
+from refine.agents import AgentKnots
+from refine.between_knots import sample_between_knots
+from refine.checks import violation_report
+from refine.config import RefineConfig
+from refine.inputs import RefineInput
+from refine.layout import SOFT_ROW_SCALE
+from refine.problem import RefineProblem
+from refine.result import STATUS_SOLVED_INACCURATE, ViolationReport
+
+__all__ = ["Pass", "check_pass", "settle_slacks"]
+
+_FINE_STEP_S = 0.01  # [s] the re-check between the knots samples every 10 ms
+
+
+def settle_slacks(prob: RefineProblem, z: np.ndarray) -> np.ndarray:
+    """Set the slacks of z (n,) in place to what its positions need: each at least 0 and at
+    least its soft rows' shortfall l - A z (the solver meets the rows only to its tolerance,
+    and a slack row's multiplier is w_slack_linear, so eps-sized shortfalls would make the
+    reported cost look lower than the trajectory's). Then every soft row holds exactly and
+    `RefineProblem.objective` is the cost of the trajectory itself. Returns (m,) A z before
+    the slacks were raised (the same on every row that holds no slack)."""
+    lay = prob.layout
+    z[lay.s_coll] = np.maximum(z[lay.s_coll], 0.0)
+    z[lay.s_bnd] = np.maximum(z[lay.s_bnd], 0.0)
+    az = lay.matvec_A(prob.A_data, z)
+    for family, slack in (("collision", lay.s_coll), ("boundary", lay.s_bnd)):
+        rows = lay.rows[family]
+        if slack.size == 0:
+            continue
+        short = (prob.l[rows] - az[rows]).reshape(slack.shape[0], -1, slack.shape[1])
+        short /= SOFT_ROW_SCALE  # row units -> metres of slack
+        z[slack] += np.maximum(short.max(axis=1), 0.0)
+    return az
+
+
+@dataclass(frozen=True)
+class Pass:
+    """One accepted QP pass: the problem, its solution z (n,), the dense trajectory, checks;
+    fine: the trajectory every 10 ms with its kinematic check (only when the knots pass)."""
+
+    problem: RefineProblem
+    status: str
+    z: np.ndarray
+    dense: DenseTrajectory
+    report: ViolationReport
+    fine: tuple[DenseTrajectory, KinematicReport] | None = None
+
+    @property
+    def feasible(self) -> bool:
+        """Every kinematic limit met at the knots and between them."""
+        kin = self.report.kinematics
+        return (kin is not None and not kin.any_violation and self.fine is not None
+                and not self.fine[1].any_violation)  # fmt: skip
+
+    @property
+    def soft_knots(self) -> int:
+        """Knots overlapping a predicted agent plus knots crossing a road boundary."""
+        return self.report.collision_knots + self.report.boundary_knots
+
+    @property
+    def rank(self) -> tuple[int, int, float]:
+        """Passes compare by collision knots, then boundary knots, then cost."""
+        return (self.report.collision_knots, self.report.boundary_knots,
+                self.problem.objective(self.z))  # fmt: skip
+
+
+def check_pass(
+    prob: RefineProblem,
+    z: np.ndarray,
+    status: str,
+    status_val: int,
+    before: Callable[[], ViolationReport],
+    agents: AgentKnots,
+    inp: RefineInput,
+    cfg: RefineConfig,
+) -> tuple[Pass | None, str | None]:
+    """(the accepted pass, None) or (None, why it is rejected) for OSQP's answer z (n,) to
+    `prob` (module docstring). before: the learned plan's checks, computed on demand."""
+    if status_val not in (1, 2):  # osqp.SolverStatus: 1 solved, 2 solved inaccurate
+        return None, f"osqp status {status!r}"
+    if not np.isfinite(z).all():
+        return None, f"osqp status {status!r} with a non-finite solution"
+    # knot 0 is the ego state by equality rows, met to the solver's accuracy: make it exact;
+    # the slacks are what the trajectory needs (`settle_slacks`)
+    z = z.copy()
+    lay = prob.layout
+    z[lay.initial_cols] = prob.l[lay.rows["initial"]]
+    az = settle_slacks(prob, z)  # A z: the hard rows do not hold the slacks
+    hard = np.maximum(np.maximum(prob.l - az, az - prob.u), 0.0)[lay.hard_rows]
+    worst = float(hard.max(initial=0.0)) if np.isfinite(hard).all() else float("inf")
+    if worst > cfg.accept_tolerance:
+        return None, (
+            f"osqp status {status!r}: a hard row is violated by {worst:.3g} > "
+            f"accept_tolerance {cfg.accept_tolerance:g}"
+        )
+    dense = dense_from_states(z[lay.p].T, z[lay.v].T, z[lay.a].T, cfg.knot_dt_s)
+    report = violation_report(dense, agents, inp.boundary_segments, cfg)
+    if status == STATUS_SOLVED_INACCURATE and report.collision_knots > (
+        plan_knots := before().collision_knots
+    ):
+        return None, (
+            f"osqp status {status!r}: overlaps predicted agents at "
+            f"{report.collision_knots} knots, the plan at {plan_knots}"
+        )
+    fine = None
+    if report.kinematics is not None and not report.kinematics.any_violation:
+        dt = cfg.knot_dt_s
+        states = sample_between_knots(z[lay.p].T, z[lay.v].T, z[lay.a].T, dt, _FINE_STEP_S)
+        fine = (states, check_kinematics(states, cfg.limits))
+    return Pass(prob, status, z, dense, report, fine), None
