@@ -97,7 +97,8 @@ def format_refine_bench(result: RefineBenchResult) -> str:
     cpu = "not pinned" if s.cpu is None else f"pinned to cpu {s.cpu}"
     lines = [
         f"ppad bench refine: {s.samples} samples ({s.distinct_records} distinct records, noisy "
-        f"GT-future plans), {cpu}, scp_passes {cfg.scp_passes}, eps {cfg.eps_abs:g}, "
+        f"GT-future plans), {cpu}, scp_passes {cfg.scp_passes}, eps {cfg.eps_abs:g} abs / "
+        f"{cfg.eps_rel:g} rel, "
         f"polishing {'on' if cfg.polishing else 'off'}; {s.wall_s:.1f} s wall",
         "",
         f"{'solver (on the final QP of each sample)':<40}{'samples':>8}{'median ms':>11}"

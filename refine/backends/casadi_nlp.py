@@ -11,14 +11,15 @@ v+ = v + dt (a + a+) / 2, kappa+ = kappa + dt sigma, psi+ = psi + dt (v kappa + 
 Cost: the QP's (`refine/cost.py`) on the Cartesian quantities of the model: tracking
 w_lon (t_ref . e)^2 + w_lat (n_ref . e)^2 at knots 1..K-1, acceleration w_accel |a_vec|^2 with
 a_vec = a t(psi) + v^2 kappa n(psi), jerk w_jerk |(a_vec+ - a_vec) / dt|^2, slacks
-w_slack s^2 + w_slack_linear s, and the first-jerk slack.
+w_slack s^2 + w_slack_linear s. Knot 0 holds the QP's pinned state (its acceleration clipped
+to what the car can do, `reference.initial_accel`, read from the problem's ``initial`` rows).
 Hard rows, exact instead of linearised, each limit times (1 - row_margin) like the QP's:
 0 <= v <= v_max, -decel <= a <= accel, |v^2 kappa| <= a_lat, |kappa| <= kappa_max,
-|v kappa| <= yaw_rate_max, |j_vec| <= j_max (the first interval through the slack e).
+|v kappa| <= yaw_rate_max, |j_vec| <= j_max on every interval.
 Soft rows: the collision and boundary half-planes of the `RefineProblem` (same separating
 axes, bounds and activation), with the footprint projection r(h) = hl |h . t(psi_k)| +
 hw |h . n(psi_k)| and the centre offset evaluated at the model's own heading (|x| smoothed
-as sqrt(x^2 + 1e-6)); one slack per slot / boundary side.
+as sqrt(x^2 + 1e-6)); one slack per slot / boundary side and knot, like the QP's.
 
 About 20-100x slower than the QP (bench); it measures what the linearisation costs.
 """
@@ -47,9 +48,9 @@ _ABS_EPS2 = 1e-6  # smoothing of |x| (m^2 units of the projections)
 class NlpSolution:
     """One bicycle-model solve. xy: (K, 2) [m]; yaw: (K,) [rad]; speed: (K,) [m/s];
     curvature: (K,) [1/m]; lon_accel: (K,) [m/s^2]; velocity / accel: (K, 2) Cartesian
-    [m/s], [m/s^2]; slack: (S + 2,) [m] collision-slot and boundary-side slacks; found:
-    ipopt "Solve_Succeeded"; objective: the cost (without the constant tracking term, like
-    `RefineProblem.objective`); solve_time_s: [s] the ipopt call."""
+    [m/s], [m/s^2]; slack: (S + 2, K-1) [m] collision-slot and boundary-side slacks per
+    knot; found: ipopt "Solve_Succeeded"; objective: the cost (without the constant tracking
+    term, like `RefineProblem.objective`); solve_time_s: [s] the ipopt call."""
 
     xy: np.ndarray
     yaw: np.ndarray
