@@ -110,7 +110,12 @@ def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False) -> Tr
         torch.set_num_threads(cfg.cpu_threads)
     ctx = DistContext.from_env(cfg.distributed.backend, device)
     try:
-        return _Trainer(cfg, ctx, device).fit(resume, overwrite)
+        result = _Trainer(cfg, ctx, device).fit(resume, overwrite)
+        # every rank is done before the group goes: a gloo rank whose peer tears the group
+        # down first can abort at exit ("terminate called without an active exception", seen
+        # once in CI on the 2-process resume test); after an error no barrier (it could hang)
+        ctx.barrier()
+        return result
     finally:
         ctx.close()
         torch.set_num_threads(threads)
