@@ -50,7 +50,6 @@ ROW_FAMILIES: tuple[str, ...] = (
     "boundary",
     "slack",
 )
-SOFT_FAMILIES: tuple[str, ...] = ("collision", "boundary")
 # the soft rows read SOFT_ROW_SCALE (h . p + s) >= SOFT_ROW_SCALE b: in decimetres, so OSQP's
 # absolute tolerance (row units) holds them to a tenth of it in metres; their multipliers
 # reach w_slack_linear, and a shortfall costs that much per metre

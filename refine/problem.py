@@ -120,18 +120,6 @@ class RefineProblem:
         v = self.row_violation(z)[self.layout.hard_rows]
         return float(v.max(initial=0.0)) if np.isfinite(v).all() else float("inf")
 
-    def max_soft_row_shortfall(self, z: np.ndarray) -> float:
-        """Largest l - A z over the soft (collision / boundary) rows by z (n,), floored at 0:
-        what the slacks of z miss (0 when every soft row holds with its slack)."""
-        lay = self.layout
-        az = lay.matvec_A(self.A_data, z)
-        worst = 0.0
-        for family in ("collision", "boundary"):
-            rows = lay.rows[family]
-            short = self.l[rows] - az[rows]
-            worst = max(worst, float(np.max(short, initial=0.0)))
-        return worst
-
     def objective(self, z: np.ndarray) -> float:
         """0.5 z'Pz + q'z (without `cost_constant`) of z (n,)."""
         return 0.5 * self.layout.quad_P(self.P_data, z) + float(self.q @ z)
