@@ -56,17 +56,8 @@ ROW_FAMILIES: tuple[str, ...] = (
 SOFT_ROW_SCALE = 10.0
 # the rows every accepted answer must meet to accept_tolerance (`hard_rows`): all but the
 # soft ones and the slack signs (a slack below 0 only tightens its row: it is clipped at 0)
-CONTRACT_FAMILIES: tuple[str, ...] = (
-    "initial",
-    "dyn_pos",
-    "dyn_vel",
-    "speed",
-    "lon_accel",
-    "lat_accel",
-    "yaw_rate",
-    "heading",
-    "jerk",
-    "trust",
+CONTRACT_FAMILIES: tuple[str, ...] = tuple(
+    f for f in ROW_FAMILIES if f not in ("collision", "boundary", "slack")
 )
 
 
