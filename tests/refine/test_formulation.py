@@ -358,3 +358,43 @@ def test_the_learned_plans_report_is_computed_only_when_read() -> None:
     assert isinstance(res.before_report, LazyReport) and res.before_report._value is None
     assert res.violations_before.collision_knots == 0
     assert res.before_report._value is not None
+
+
+# --- item 2: no re-solve at a tighter eps once the hard rows hold
+
+
+class _ScriptedSolver:
+    """Stands in for `osqp.OSQP` in `solve_to_rows`: returns the scripted answers in turn and
+    records each solve's tolerances."""
+
+    def __init__(self, answers: list[np.ndarray], cfg: RefineConfig) -> None:
+        self.answers, self.eps = list(answers), [cfg.eps_rel]
+        self.seen: list[float] = []
+
+    def solve(self, raise_error: bool = False):
+        from types import SimpleNamespace
+
+        self.seen.append(self.eps[-1])
+        info = SimpleNamespace(status_val=1, iter=25, status="solved", status_polish=-1)
+        return SimpleNamespace(x=self.answers.pop(0), info=info)
+
+    def update_settings(self, eps_abs: float, eps_rel: float) -> None:
+        self.eps.append(eps_rel)
+
+
+def test_a_solve_is_continued_at_a_tighter_eps_only_while_a_hard_row_is_missed() -> None:
+    """An unpolished answer whose hard rows hold is kept (one solve); one that misses a row by
+    more than accept_tolerance is continued at eps / 10 (then eps / 100) until one holds."""
+    from refine.osqp_workspace import solve_to_rows
+    from tests.refine.scenes import solution_vector
+
+    res = Refiner(CFG).refine(scenes.straight_5mps_no_agents())
+    prob, good = res.problem, solution_vector(res)
+    bad = good.copy()
+    bad[prob.layout.v[1, 10]] += 0.1  # breaks the dynamics rows by 0.1
+    solver = _ScriptedSolver([good], CFG)
+    _, iters = solve_to_rows(solver, prob, CFG)
+    assert solver.seen == [CFG.eps_rel] and iters == 25
+    solver = _ScriptedSolver([bad, bad, good], CFG)
+    _, iters = solve_to_rows(solver, prob, CFG)
+    assert solver.seen == [CFG.eps_rel, 0.1 * CFG.eps_rel, 0.01 * CFG.eps_rel] and iters == 75
