@@ -14,12 +14,14 @@ the temporaries (``.partial-`` / ``.tmp-`` / ``.old-``) of the same name whose p
 from __future__ import annotations
 
 import contextlib
+import csv
+import io
 import json
 import os
 import re
 import secrets
 import shutil
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +31,7 @@ __all__ = [
     "atomic_write_json",
     "atomic_write_text",
     "clean_stale_siblings",
+    "csv_text",
 ]
 
 _TEMPORARY = re.compile(r"\.(?P<name>.+)\.(?P<kind>partial|tmp|old)-(?P<pid>\d+)-[0-9a-f]{8}")
@@ -173,3 +176,14 @@ def atomic_directory(final: str | os.PathLike[str], overwrite: bool = False) -> 
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     _fsync_directory(target.parent)
+
+
+def csv_text(rows: Sequence[Mapping[str, Any]]) -> str:
+    """The CSV text of dict rows (columns: the first row's keys, "\n" line ends), "" when
+    there are none: what every CSV output of the project writes (`atomic_write_text`)."""
+    buf = io.StringIO()
+    if rows:
+        writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(rows)
+    return buf.getvalue()

@@ -45,7 +45,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["BicycleConfig", "BicycleState", "propagate"]
+__all__ = ["BicycleConfig", "BicycleState", "clip", "propagate"]
 
 
 @dataclass(frozen=True)
@@ -98,7 +98,8 @@ class BicycleState:
     steer_rad: float
 
 
-def _clip(value: float, lo: float, hi: float) -> float:
+def clip(value: float, lo: float, hi: float) -> float:
+    """`value` limited to [lo, hi] (scalar floats: cheaper than numpy in the step loop)."""
     return lo if value < lo else hi if value > hi else value
 
 
@@ -122,14 +123,14 @@ def propagate(
             f"propagate: non-finite command (accel {accel_cmd_mps2}, steer rate "
             f"{steer_rate_cmd_rps})"
         )
-    accel_cmd = _clip(accel_cmd_mps2, -cfg.max_decel_mps2, cfg.max_accel_mps2)
-    rate = _clip(
+    accel_cmd = clip(accel_cmd_mps2, -cfg.max_decel_mps2, cfg.max_accel_mps2)
+    rate = clip(
         cfg.steer_gain(dt_s) * steer_rate_cmd_rps, -cfg.max_steer_rate_rps, cfg.max_steer_rate_rps
     )
     accel = state.accel_mps2 + dt_s / (dt_s + cfg.accel_time_constant_s) * (
         accel_cmd - state.accel_mps2
     )
-    steer = _clip(state.steer_rad + dt_s * rate, -cfg.max_steer_rad, cfg.max_steer_rad)
+    steer = clip(state.steer_rad + dt_s * rate, -cfg.max_steer_rad, cfg.max_steer_rad)
 
     v0 = state.speed_mps
     v1 = v0 + accel * dt_s

@@ -9,8 +9,6 @@ go to `calls.csv` only: every other file is a pure function of the inputs and th
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
 import multiprocessing as mp
@@ -25,7 +23,7 @@ from typing import Any, Literal
 import numpy as np
 from tqdm import tqdm
 
-from ppad_opt.atomic import atomic_directory
+from ppad_opt.atomic import atomic_directory, csv_text
 from ppad_opt.closedloop.config import ClosedLoopConfig
 from ppad_opt.closedloop.context import LoopContext
 from ppad_opt.closedloop.loop_planners import LoopPlanner, make_loop_planner
@@ -207,15 +205,6 @@ def _summary(results: Sequence[ScenarioResult], variant: str) -> dict[str, Any]:
     }
 
 
-def _csv(rows: list[dict[str, Any]]) -> str:
-    buf = io.StringIO()
-    if rows:
-        writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
-        writer.writeheader()
-        writer.writerows(rows)
-    return buf.getvalue()
-
-
 def _trajectory_arrays(run: ScenarioRun) -> dict[str, Any]:
     tr = run.trace
     return {
@@ -298,8 +287,8 @@ def write_results(
                 )
     with atomic_directory(out, overwrite=overwrite) as tmp:
         (tmp / "closedloop.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
-        (tmp / "per_scenario.csv").write_text(_csv(rows))
-        (tmp / "calls.csv").write_text(_csv(calls))
+        (tmp / "per_scenario.csv").write_text(csv_text(rows))
+        (tmp / "calls.csv").write_text(csv_text(calls))
         (tmp / "trajectories").mkdir()
         for r in results:
             for variant, run in r.runs.items():

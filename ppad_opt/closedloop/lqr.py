@@ -42,7 +42,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ppad_opt.closedloop.bicycle import BicycleConfig, BicycleState, propagate
+from ppad_opt.closedloop.bicycle import BicycleConfig, BicycleState, clip, propagate
 
 __all__ = ["LqrTracker", "Reference", "ReferenceProfiles", "TrackerConfig", "track"]
 
@@ -271,9 +271,9 @@ class LqrTracker:
         # knots plan their own stop (deceleration easing to 0): no stopping controller for them
         if not knots and v0 <= cfg.stopping_velocity and v_ref <= cfg.stopping_velocity:
             accel = -cfg.stopping_proportional_gain * (v0 - v_ref)
-            return _clip(accel, -bike.max_decel_mps2, bike.max_accel_mps2), 0.0
+            return clip(accel, -bike.max_decel_mps2, bike.max_accel_mps2), 0.0
 
-        accel = _clip(accel, -bike.max_decel_mps2, bike.max_accel_mps2)
+        accel = clip(accel, -bike.max_decel_mps2, bike.max_accel_mps2)
         curvature = np.interp(t_s + self._offsets_s, prof.grid_t_s, prof.curvature_per_m).tolist()
 
         dx, dy = state.x_m - rx, state.y_m - ry
@@ -297,11 +297,7 @@ class LqrTracker:
         den = q_lat * b_lat**2 + q_head * b_head**2 + q_steer * b_steer**2 + cfg.r_lateral
         rate = -num / den / (self._steer_gain if cfg.steer_delay_compensation else 1.0)
         limit = bike.max_steer_rate_rps / self._steer_gain
-        return accel, _clip(rate, -limit, limit)
-
-
-def _clip(value: float, lo: float, hi: float) -> float:
-    return lo if value < lo else hi if value > hi else value
+        return accel, clip(rate, -limit, limit)
 
 
 def track(

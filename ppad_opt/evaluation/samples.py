@@ -11,7 +11,6 @@ plans' own forecasts. `metrics_json` and `per_sample_csv` write what `evaluate` 
 from __future__ import annotations
 
 import csv
-import io
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from ppad_opt.atomic import csv_text
 from ppad_opt.kinematics import (
     KINEMATIC_QUANTITIES,
     KinematicReport,
@@ -270,9 +270,4 @@ def per_sample_csv(evals: Sequence[SampleEval]) -> str:
                 row[f"kin_{q}_violated"] = int(kin.violating_knots[q] > 0)
             row["refine_status"] = s.refine_status if kind == "refined" else ""
             rows.append(row)
-    buf = io.StringIO()
-    if rows:
-        writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
-        writer.writeheader()
-        writer.writerows(rows)
-    return buf.getvalue()
+    return csv_text(rows)

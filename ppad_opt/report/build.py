@@ -21,15 +21,13 @@ part alone (summary.md / summary.html and its pictures), the same atomic way.
 
 from __future__ import annotations
 
-import csv
-import io
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from tqdm import tqdm
 
-from ppad_opt.atomic import atomic_directory, atomic_write_text
+from ppad_opt.atomic import atomic_directory, atomic_write_text, csv_text
 from ppad_opt.data.cache import Cache, open_cache
 from ppad_opt.evaluation.evaluate import EvalResult, evaluate
 from ppad_opt.evaluation.tables import format_tables
@@ -242,11 +240,7 @@ def _write_report(
                    progress=progress)  # fmt: skip
     evals = list(res.samples)
     rows = sample_rows(evals)
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(rows)
-    samples_csv = atomic_write_text(out / "samples.csv", buf.getvalue())
+    samples_csv = atomic_write_text(out / "samples.csv", csv_text(rows))
     limits = cfg.kinematics.as_dict()
     images = [histograms_png(evals, limits, out / "histograms.png")]
     _, records = read_plans(plans_path)
