@@ -124,9 +124,26 @@ def _held_heading(velocity: np.ndarray, speed: np.ndarray) -> np.ndarray:
     """(K,) heading of `velocity` (K, 2), held below the heading speed, +y before any."""
     raw = np.arctan2(velocity[:, 1], velocity[:, 0])
     moving = speed >= MIN_SPEED_FOR_HEADING_MPS
+    if moving.all():
+        return raw
     idx = np.where(moving, np.arange(speed.shape[0]), -1)
     last = np.maximum.accumulate(idx)
     return np.where(last >= 0, raw[np.maximum(last, 0)], np.pi / 2)
+
+
+def _along_heading(
+    velocity: np.ndarray, accel: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(speed, heading, lon_accel, lat_accel, curvature), each (K,), of velocities and
+    accelerations (K, 2) (module docstring for the definitions)."""
+    vx, vy, ax, ay = velocity[:, 0], velocity[:, 1], accel[:, 0], accel[:, 1]
+    speed = np.hypot(vx, vy)
+    heading = _held_heading(velocity, speed)
+    c, s = np.cos(heading), np.sin(heading)
+    cross = vx * ay - vy * ax
+    curvature = cross / np.maximum(speed, MIN_SPEED_FOR_HEADING_MPS) ** 3
+    curvature[speed < MIN_SPEED_FOR_HEADING_MPS] = 0.0
+    return speed, heading, ax * c + ay * s, ay * c - ax * s, curvature
 
 
 @functools.lru_cache(maxsize=16)
@@ -174,15 +191,7 @@ def densify(
     t = np.linspace(0.0, n * dt_s, k)
     data = np.vstack([v0[None], plan])  # (T + 1, 2): the spline is linear in (v0, plan)
     xy, vel, acc, jerk = (op @ data for op in _spline_operator(n, float(dt_s), float(knot_dt_s)))
-    speed = np.hypot(vel[:, 0], vel[:, 1])
-    heading = _held_heading(vel, speed)
-    t_hat = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
-    n_hat = np.stack([-t_hat[:, 1], t_hat[:, 0]], axis=-1)
-    lon = (acc * t_hat).sum(-1)
-    lat = (acc * n_hat).sum(-1)
-    moving = speed >= MIN_SPEED_FOR_HEADING_MPS
-    cross = vel[:, 0] * acc[:, 1] - vel[:, 1] * acc[:, 0]
-    curvature = np.where(moving, cross / np.maximum(speed, MIN_SPEED_FOR_HEADING_MPS) ** 3, 0.0)
+    speed, heading, lon, lat, curvature = _along_heading(vel, acc)
     return DenseTrajectory(
         t=t,
         xy=xy,
@@ -206,17 +215,14 @@ def dense_from_states(
     as `densify` defines them (the refiner's
     trajectory: `refine.RefineResult` xy / velocity_mps / accel_mps2)."""
     k = xy.shape[0]
-    jerk = np.zeros_like(accel)
+    jerk = np.empty_like(accel)
     if k > 1:
-        jerk[:-1] = np.diff(accel, axis=0) / dt_s
+        np.subtract(accel[1:], accel[:-1], out=jerk[:-1])
+        jerk[:-1] /= dt_s
         jerk[-1] = jerk[-2]
-    speed = np.hypot(velocity[:, 0], velocity[:, 1])
-    heading = _held_heading(velocity, speed)
-    t_hat = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
-    n_hat = np.stack([-t_hat[:, 1], t_hat[:, 0]], axis=-1)
-    moving = speed >= MIN_SPEED_FOR_HEADING_MPS
-    cross = velocity[:, 0] * accel[:, 1] - velocity[:, 1] * accel[:, 0]
-    curvature = np.where(moving, cross / np.maximum(speed, MIN_SPEED_FOR_HEADING_MPS) ** 3, 0.0)
+    else:
+        jerk[:] = 0.0
+    speed, heading, lon, lat, curvature = _along_heading(velocity, accel)
     return DenseTrajectory(
         t=dt_s * np.arange(k),
         xy=xy,
@@ -225,8 +231,8 @@ def dense_from_states(
         jerk=jerk,
         heading=heading,
         speed=speed,
-        lon_accel=(accel * t_hat).sum(-1),
-        lat_accel=(accel * n_hat).sum(-1),
+        lon_accel=lon,
+        lat_accel=lat,
         curvature=curvature,
         yaw_rate=curvature * speed,
     )
@@ -257,27 +263,36 @@ class KinematicReport:
         return any(n > 0 for n in self.violating_knots.values())
 
 
+def _value_rows(dense: DenseTrajectory) -> np.ndarray:
+    """(7, K) the magnitudes `check_kinematics` compares, in `KINEMATIC_QUANTITIES` order."""
+    lon = dense.lon_accel
+    return np.stack([
+        dense.speed,
+        np.maximum(lon, 0.0),
+        np.maximum(-lon, 0.0),
+        np.abs(dense.lat_accel),
+        np.hypot(dense.jerk[:, 0], dense.jerk[:, 1]),
+        np.abs(dense.curvature),
+        np.abs(dense.yaw_rate),
+    ])  # fmt: skip
+
+
 def kinematic_values(dense: DenseTrajectory) -> dict[str, np.ndarray]:
     """Quantity -> (K,) non-negative magnitudes that `check_kinematics` compares to limits."""
-    return {
-        "speed": dense.speed,
-        "accel": np.maximum(dense.lon_accel, 0.0),
-        "decel": np.maximum(-dense.lon_accel, 0.0),
-        "lat_accel": np.abs(dense.lat_accel),
-        "jerk": np.hypot(dense.jerk[:, 0], dense.jerk[:, 1]),
-        "curvature": np.abs(dense.curvature),
-        "yaw_rate": np.abs(dense.yaw_rate),
-    }
+    return dict(zip(KINEMATIC_QUANTITIES, _value_rows(dense), strict=True))
 
 
 def check_kinematics(dense: DenseTrajectory, limits: KinematicLimits) -> KinematicReport:
     """Compare every quantity of `dense` with `limits` (strictly greater = violation)."""
     lim = limits.as_dict()
-    values = kinematic_values(dense)
-    max_value = {q: float(values[q].max(initial=0.0)) for q in KINEMATIC_QUANTITIES}
+    values = _value_rows(dense)  # (7, K)
+    bound = np.array([lim[q] for q in KINEMATIC_QUANTITIES])
+    peak = values.max(axis=1, initial=0.0)
+    over = (values > bound[:, None]).sum(axis=1)
+    max_value = dict(zip(KINEMATIC_QUANTITIES, peak.tolist(), strict=True))
     return KinematicReport(
         max_value=max_value,
         limit=lim,
         excess={q: max(max_value[q] - lim[q], 0.0) for q in KINEMATIC_QUANTITIES},
-        violating_knots={q: int((values[q] > lim[q]).sum()) for q in KINEMATIC_QUANTITIES},
+        violating_knots=dict(zip(KINEMATIC_QUANTITIES, over.tolist(), strict=True)),
     )

@@ -38,9 +38,9 @@ class AgentKnots:
     valid: np.ndarray
     considered: np.ndarray
 
-    @property
+    @functools.cached_property
     def radius(self) -> np.ndarray:
-        """(A,) [m] bounding-circle radii."""
+        """(A,) [m] bounding-circle radii (computed once: every pass and check reads them)."""
         return np.hypot(self.half_lw[:, 0], self.half_lw[:, 1])
 
 

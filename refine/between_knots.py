@@ -10,6 +10,8 @@ the worst quantity goes (`ppad bench refine`).
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from ppad_opt.kinematics import (
@@ -22,6 +24,23 @@ from ppad_opt.kinematics import (
 __all__ = ["between_knot_excess", "sample_between_knots"]
 
 
+@functools.lru_cache(maxsize=8)
+def _interval_basis(per: int, knot_dt_s: float) -> np.ndarray:
+    """(4, 3 per) the polynomial basis at the offsets tau = knot_dt_s i / per, i < per: the
+    coefficients (p_k, v_k, a_k, a_{k+1} - a_k) of an interval times it give its positions,
+    velocities and accelerations, in that order (read-only)."""
+    tau = knot_dt_s * np.arange(per) / per
+    one, zero = np.ones(per), np.zeros(per)
+    basis = np.block([
+        [one, zero, zero],
+        [tau, one, zero],
+        [tau**2 / 2, tau, one],
+        [tau**3 / (6 * knot_dt_s), tau**2 / (2 * knot_dt_s), tau / knot_dt_s],
+    ])  # fmt: skip
+    basis.setflags(write=False)
+    return basis
+
+
 def sample_between_knots(
     xy: np.ndarray, velocity: np.ndarray, accel: np.ndarray, knot_dt_s: float, step_s: float = 0.01
 ) -> DenseTrajectory:
@@ -29,16 +48,13 @@ def sample_between_knots(
     multiple fitting the knot spacing), as a `DenseTrajectory`; the knots are among the
     samples."""
     per = max(1, round(knot_dt_s / step_s))
-    tau = knot_dt_s * np.arange(per) / per  # (S,) offsets within an interval
-    jerk = np.diff(accel, axis=0) / knot_dt_s  # (K-1, 2)
-    t = tau[None, :, None]
-    p = (xy[:-1, None] + velocity[:-1, None] * t + accel[:-1, None] * t**2 / 2
-         + jerk[:, None] * t**3 / 6)  # fmt: skip
-    v = velocity[:-1, None] + accel[:-1, None] * t + jerk[:, None] * t**2 / 2
-    a = accel[:-1, None] + jerk[:, None] * t
-    fine = [np.concatenate([q.reshape(-1, 2), last[None]]) for q, last in
-            ((p, xy[-1]), (v, velocity[-1]), (a, accel[-1]))]  # fmt: skip
-    return dense_from_states(fine[0], fine[1], fine[2], knot_dt_s / per)
+    k = xy.shape[0]
+    coef = np.stack([xy[:-1], velocity[:-1], accel[:-1], accel[1:] - accel[:-1]], axis=-1)
+    fine = (coef @ _interval_basis(per, knot_dt_s)).reshape(k - 1, 2, 3, per)  # (K-1, 2, 3, S)
+    states = np.empty((3, (k - 1) * per + 1, 2))
+    states[:, :-1] = fine.transpose(2, 0, 3, 1).reshape(3, -1, 2)
+    states[0, -1], states[1, -1], states[2, -1] = xy[-1], velocity[-1], accel[-1]
+    return dense_from_states(states[0], states[1], states[2], knot_dt_s / per)
 
 
 def between_knot_excess(

@@ -117,11 +117,15 @@ def fill_boundary_rows(
     ndx, ndy = -dy * inv, dx * inv  # (G,) unit segment normal
     away = -np.sign(ndx * ex + ndy * ey)  # normal pointing from c_k to the line
     away = np.where(away == 0, 1.0, away)
-    cross = segment_crossings(c, q0, q1)  # (K-1, G)
-    onehot = (poly[:, None] == np.arange(int(poly.max()) + 1)[None]).astype(np.int64)  # (G, B)
-    per_poly = np.cumsum(cross.astype(np.int64) @ onehot, axis=0) % 2 == 1  # (K-1, B)
-    odd = np.vstack([np.zeros((1, onehot.shape[1]), bool), per_poly])[:, poly]  # (K, G)
-    flip = odd | (dist < 1e-6)
+    flip = dist < 1e-6
+    # a path step c_j -> c_j+1 crossing a segment passes within its length of c_j: only
+    # then can a polyline have been crossed an odd number of times
+    step = np.hypot(c[1:, 0] - c[:-1, 0], c[1:, 1] - c[:-1, 1])  # (K-1,)
+    if (dist[:-1] <= step[:, None] + 1e-9).any():
+        cross = segment_crossings(c, q0, q1)  # (K-1, G)
+        onehot = (poly[:, None] == np.arange(int(poly.max()) + 1)[None]).astype(np.int64)
+        per_poly = np.cumsum(cross.astype(np.int64) @ onehot, axis=0) % 2 == 1  # (K-1, B)
+        flip[1:] |= per_poly[:, poly]  # (K, G): c_k is across the polyline from c_0
     safe = np.maximum(dist, 1e-9)
     gx = np.where(flip, away * ndx, ex / safe)
     gy = np.where(flip, away * ndy, ey / safe)
@@ -139,10 +143,10 @@ def fill_boundary_rows(
         per_side = np.concatenate([per_side, pad], axis=2)
         gx, gy, bound = (np.pad(x, ((0, 0), (0, pad.shape[2]))) for x in (gx, gy, bound))
     j = np.argsort(per_side, axis=2, kind="stable")[:, :, :r_rows]  # (2, K, R) least separated
-    on = np.take_along_axis(per_side, j, axis=2) < cfg.boundary_activation_m
+    side, knot = np.arange(2)[:, None, None], np.arange(k)[None, :, None]
+    on = per_side[side, knot, j] < cfg.boundary_activation_m
     on[:, 0] = False  # knot 0 is pinned
     active[:] = on.any(axis=2)
-    knot = np.arange(k)[None, :, None]
     on_t = on[:, 1:].transpose(0, 2, 1)  # (2, R, K-1): the rows' (side, row, knot) order
     pick = lambda x: x[knot, j][:, 1:].transpose(0, 2, 1)  # noqa: E731 (2, R, K-1)
     block[..., 0] = np.where(on_t, sc * pick(gx), sc)

@@ -38,6 +38,9 @@ from refine.layout import SOFT_ROW_SCALE, ProblemLayout
 
 __all__ = ["fill_collision_rows", "slot_boxes"]
 
+_FACE_U = np.array([1.0, -1.0, 0.0, 0.0])  # faces +u, -u, +w, -w on u
+_FACE_W = np.array([0.0, 0.0, 1.0, -1.0])  # ... and on w
+
 
 def slot_boxes(
     agents: AgentKnots, slot_agent: np.ndarray, slot_mode: np.ndarray
@@ -53,24 +56,39 @@ def slot_boxes(
     return agents.center[ai, mi], agents.yaw[ai, mi], agents.half_lw[ai], valid
 
 
-def _overlap_face(
+def _overlap_faces(
     sep: np.ndarray, best: np.ndarray, valid: np.ndarray, overlap: np.ndarray, cfg: RefineConfig
-) -> tuple[int, int, int]:
-    """(the face (0..3) of a slot's overlapping knots, the entry face or -1, the first
-    overlapping knot >= 1) (module docstring).
+) -> np.ndarray:
+    """(S', K) the face (0..3) of every knot: the best one, except on the overlapping knots
+    of a slot, which all get one face, and the knots a yielding slot is already past
+    (module docstring).
 
-    sep: (K, 4) [m] separations; best: (K,) best face; valid / overlap: (K,) bool.
+    sep: (S', K, 4) [m] separations; best: (S', K) best face; valid / overlap: (S', K) bool.
     """
-    pen = np.where(overlap[:, None], -sep, 0.0)  # (K, 4) penetration where overlapping
-    total, worst = pen.sum(0), pen.max(0)
-    first = int(np.argmax(overlap[1:])) + 1
-    before = np.nonzero(valid[:first] & ~overlap[:first])[0]
-    if before.size == 0:  # overlapping from the start (an agent on top of the ego)
-        return int(np.argmin(total)), -1, first
-    entry = int(best[before[-1]])
-    total[entry ^ 1] = np.inf  # never through the agent
-    total[(worst > cfg.swerve_max_m) & (np.arange(4) != entry)] = np.inf
-    return int(np.argmin(total)), entry, first
+    face = best.copy()
+    hit = overlap[:, 1:].any(axis=1)  # (S',) slots overlapping at some knot >= 1
+    if not hit.any():
+        return face
+    sep, best, valid, overlap = sep[hit], best[hit], valid[hit], overlap[hit]
+    k = overlap.shape[1]
+    knot = np.arange(k)
+    pen = np.where(overlap[..., None], -sep, 0.0)  # (H, K, 4) penetration where overlapping
+    total, worst = pen.sum(axis=1), pen.max(axis=1)  # (H, 4)
+    first = np.argmax(overlap[:, 1:], axis=1) + 1  # (H,) first overlapping knot >= 1
+    clear = valid & ~overlap & (knot < first[:, None])  # separated knots before it
+    entered = clear.any(axis=1)  # else overlapping from the start (an agent on the ego)
+    last = k - 1 - np.argmax(clear[:, ::-1], axis=1)  # the last separated knot before
+    entry = np.where(entered, best[np.arange(best.shape[0]), last], -1)
+    faces = np.arange(4)
+    barred = (faces == (entry ^ 1)[:, None]) | (
+        (worst > cfg.swerve_max_m) & (faces != entry[:, None])
+    )  # never through the agent; another side only within swerve_max_m
+    chosen = np.argmin(np.where(barred & entered[:, None], np.inf, total), axis=1)  # (H,)
+    sub = np.where(overlap, chosen[:, None], best)
+    yielding = entered & (chosen == entry)  # the later knots stay on the entry side too
+    through = yielding[:, None] & (knot >= first[:, None]) & valid & (best == (entry ^ 1)[:, None])
+    face[hit] = np.where(through, entry[:, None], sub)
+    return face
 
 
 def fill_collision_rows(
@@ -111,40 +129,27 @@ def fill_collision_rows(
     c, yaw, half, valid = c_all[used], yaw_all[used], half_all[used], valid_all[used]
     # faces 0..3 = +u, -u, +w, -w with u = (cos yaw, sin yaw), w = (-sin yaw, cos yaw); with
     # d = yaw - heading, h . t = (cos d, -cos d, -sin d, sin d), h . n = (sin d, -sin d, cos d,
-    # -cos d): everything per face from (S', K) arrays
+    # -cos d); with U = u . (p_lin - c) + ahead cos d and W = w . (p_lin - c) - ahead sin d the
+    # separations are (U, -U, W, -W) - (e_l + r_u + m, e_l + r_u + m, e_w + r_w + m, ...)
     ca, sa = np.cos(yaw), np.sin(yaw)  # (S', K)
     cd, sd = ca * ct + sa * st, sa * ct - ca * st
+    acd, asd = np.abs(cd), np.abs(sd)
     hl, hw = 0.5 * cfg.ego_length_m, 0.5 * cfg.ego_width_m
-    r_u = hl * np.abs(cd) + hw * np.abs(sd)
-    r_w = hl * np.abs(sd) + hw * np.abs(cd)
-    uc = ca * c[..., 0] + sa * c[..., 1]
-    wc = -sa * c[..., 0] + ca * c[..., 1]
-    up = ca * xy_lin[:, 0] + sa * xy_lin[:, 1]
-    wp = -sa * xy_lin[:, 0] + ca * xy_lin[:, 1]
     m, ahead = cfg.collision_margin_m, cfg.ego_center_ahead_m
-    el, ew = half[:, :1], half[:, 1:]  # (S', 1)
-    bound = np.stack(
-        [
-            uc + el + r_u + m - ahead * cd,
-            -uc + el + r_u + m + ahead * cd,
-            wc + ew + r_w + m + ahead * sd,
-            -wc + ew + r_w + m - ahead * sd,
-        ],
-        axis=-1,
-    )  # (S', K, 4)
-    sep = np.stack([up, -up, wp, -wp], axis=-1) - bound
-    best = sep.argmax(-1)
-    overlap = valid & (sep.max(-1) < 0)
-    face = best.copy()
-    for i in np.nonzero(overlap[:, 1:].any(axis=1))[0]:  # at most S slots
-        chosen, entry, first = _overlap_face(sep[i], best[i], valid[i], overlap[i], cfg)
-        face[i, overlap[i]] = chosen
-        if chosen == entry:  # yielding: the later knots stay on the entry side too
-            through = (np.arange(k) >= first) & valid[i] & (best[i] == (entry ^ 1))
-            face[i, through] = entry
-    hx = np.choose(face, [ca, -ca, -sa, sa])  # (S', K) the chosen face's outward normal
-    hy = np.choose(face, [sa, -sa, ca, -ca])
-    b = np.take_along_axis(bound, face[..., None], axis=2)[..., 0]  # (S', K)
+    rx, ry = xy_lin[:, 0] - c[..., 0], xy_lin[:, 1] - c[..., 1]
+    along = ca * rx + sa * ry + ahead * cd
+    across = ca * ry - sa * rx - ahead * sd
+    reach_u = half[:, :1] + m + hl * acd + hw * asd
+    reach_w = half[:, 1:] + m + hl * asd + hw * acd
+    sep = np.stack([along - reach_u, -along - reach_u, across - reach_w, -across - reach_w], -1)
+    best = sep.argmax(-1)  # (S', K, 4) -> (S', K)
+    slot_i, knot_i = np.arange(used.size)[:, None], np.arange(k)[None, :]
+    overlap = valid & (sep[slot_i, knot_i, best] < 0)
+    face = _overlap_faces(sep, best, valid, overlap, cfg)
+    along_sign, across_sign = _FACE_U[face], _FACE_W[face]  # the chosen face's normal:
+    hx = along_sign * ca - across_sign * sa  # (S', K)
+    hy = along_sign * sa + across_sign * ca
+    b = hx * xy_lin[:, 0] + hy * xy_lin[:, 1] - sep[slot_i, knot_i, face]  # h . p_lin - sep
     on = active[used, 1:]
     block[used, :, 0] = np.where(on, sc * hx[:, 1:], sc)
     block[used, :, 1] = np.where(on, sc * hy[:, 1:], 0.0)

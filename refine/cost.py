@@ -16,12 +16,41 @@ tracking pair, the (a_k, a_{k+1}) jerk pairs).
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from refine.config import RefineConfig
 from refine.layout import ProblemLayout
 
 __all__ = ["build_cost"]
+
+
+@functools.lru_cache(maxsize=8)
+def _constant_cost(
+    layout: ProblemLayout, dt: float, w_jerk: float, w_accel: float, w_slack: float,
+    w_slack_linear: float,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """P data (COO order: diagonal, tracking pairs, jerk pairs) and q with every
+    reference-independent entry filled (read-only): jerk, acceleration and slack weights."""
+    k, n = layout.num_knots, layout.n
+    wj = w_jerk / dt**2
+    touches = np.full(k, 2.0)
+    touches[[0, -1]] = 1.0
+    diag = np.zeros(n)
+    for c in range(2):
+        diag[layout.a[c]] = 2.0 * wj * touches
+        diag[layout.a[c, 1:]] += 2.0 * w_accel
+    diag[layout.s_coll] = 2.0 * w_slack
+    diag[layout.s_bnd] = 2.0 * w_slack
+    off_jerk = np.full(k - 1, -2.0 * wj)
+    coo = np.concatenate([diag, np.zeros(k - 1), off_jerk, off_jerk])
+    q = np.zeros(n)
+    q[layout.s_coll] = w_slack_linear
+    q[layout.s_bnd] = w_slack_linear
+    for arr in (coo, q):
+        arr.setflags(write=False)
+    return coo, q
 
 
 def build_cost(
@@ -37,36 +66,24 @@ def build_cost(
     (K, 2) [m/s^2] the reference's acceleration (None: 0, an absolute acceleration penalty).
     """
     k, n = layout.num_knots, layout.n
-    dt = cfg.knot_dt_s
-    t = np.stack([np.cos(ref_heading[1:]), np.sin(ref_heading[1:])], axis=1)  # (K-1, 2)
-    nn = np.stack([-t[:, 1], t[:, 0]], axis=1)
-    w = (
-        cfg.w_track_lon * t[:, :, None] * t[:, None, :]
-        + cfg.w_track_lat * nn[:, :, None] * nn[:, None, :]
+    coo0, q0 = _constant_cost(
+        layout, cfg.knot_dt_s, cfg.w_jerk, cfg.w_accel, cfg.w_slack, cfg.w_slack_linear
     )
-    diag = np.zeros(n)
+    coo, q = coo0.copy(), q0.copy()
+    c, s = np.cos(ref_heading[1:]), np.sin(ref_heading[1:])  # (K-1,) tangent (c, s)
+    w_lon, w_lat = cfg.w_track_lon, cfg.w_track_lat
+    w_xx = w_lon * c * c + w_lat * s * s  # W = w_lon t t' + w_lat n n', n = (-s, c)
+    w_yy = w_lon * s * s + w_lat * c * c
+    w_xy = (w_lon - w_lat) * c * s
     p0, p1 = layout.p[0, 1:], layout.p[1, 1:]
-    diag[p0], diag[p1] = 2.0 * w[:, 0, 0], 2.0 * w[:, 1, 1]
-    wj = cfg.w_jerk / dt**2
-    touches = np.full(k, 2.0)
-    touches[[0, -1]] = 1.0
-    for c in range(2):
-        diag[layout.a[c]] = 2.0 * wj * touches
-        diag[layout.a[c, 1:]] += 2.0 * cfg.w_accel
-    diag[layout.s_coll] = 2.0 * cfg.w_slack
-    diag[layout.s_bnd] = 2.0 * cfg.w_slack
-    off_track = 2.0 * w[:, 0, 1]
-    off_jerk = np.full(k - 1, -2.0 * wj)
-    coo = np.concatenate([diag, off_track, off_jerk, off_jerk])
-    q = np.zeros(n)
-    ref = ref_xy[1:]
-    wr = np.einsum("kij,kj->ki", w, ref)  # (K-1, 2)
-    q[p0], q[p1] = -2.0 * wr[:, 0], -2.0 * wr[:, 1]
-    q[layout.s_coll] = cfg.w_slack_linear
-    q[layout.s_bnd] = cfg.w_slack_linear
-    const = float((wr * ref).sum())
+    coo[p0], coo[p1] = 2.0 * w_xx, 2.0 * w_yy
+    coo[n : n + k - 1] = 2.0 * w_xy
+    rx, ry = ref_xy[1:, 0], ref_xy[1:, 1]
+    wr_x, wr_y = w_xx * rx + w_xy * ry, w_xy * rx + w_yy * ry  # W r
+    q[p0], q[p1] = -2.0 * wr_x, -2.0 * wr_y
+    const = float(wr_x @ rx + wr_y @ ry)
     if ref_accel is not None:  # w_accel |a_k - a_ref,k|^2: a plan's own braking costs nothing
-        for c in range(2):
-            q[layout.a[c, 1:]] = -2.0 * cfg.w_accel * ref_accel[1:, c]
+        for axis in range(2):
+            q[layout.a[axis, 1:]] = -2.0 * cfg.w_accel * ref_accel[1:, axis]
         const += cfg.w_accel * float((ref_accel[1:] ** 2).sum())
     return coo[layout.P_perm], q, const

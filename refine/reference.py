@@ -96,6 +96,13 @@ def reachable_heading(
         lim.max_lat_accel_mps2 / np.maximum(speed, 1e-6),
     ])  # fmt: skip
     step = (1.0 - (cfg.row_margin if margin is None else margin)) * rate * cfg.knot_dt_s
+    turn = (np.diff(heading) + math.pi) % (2 * math.pi) - math.pi  # (K-1,) wrapped
+    if (np.abs(turn) <= step[1:]).all():  # within the rate everywhere: the heading unwrapped
+        out = np.empty_like(heading)
+        out[0] = heading[0]
+        np.cumsum(turn, out=out[1:])
+        out[1:] += heading[0]
+        return out
     out = np.empty_like(heading)
     prev = out[0] = heading[0]
     for k in range(1, heading.shape[0]):
