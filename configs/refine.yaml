@@ -48,7 +48,8 @@ polishing: true # OSQP solution polishing
 osqp_alpha: 1.6 # [-] OSQP over-relaxation (its default; 1.8 saves ~15% iterations on the bench but fails a cold qpsolvers solve in tests/refine/test_backends.py)
 osqp_adaptive_rho_interval: 25 # [-] OSQP iterations between rho updates (its default 0 times them by a share of the setup time: answers would depend on the clock)
 osqp_adaptive_rho_tolerance: 2.0 # [-] OSQP rho update threshold (default 5; 2 needs ~20% fewer iterations on the bench problems)
-max_iter: 2000 # [-] OSQP iteration cap per pass (the deterministic limit)
+max_iter: 400 # [-] OSQP iteration cap per solve (the deterministic limit); a pass whose OSQP answer is not "solved" with every hard row held then goes to stall_solver
+stall_solver: piqp # the interior-point solver (a qpsolvers name) that solves a pass OSQP stalls on; "none": OSQP alone (its answer or fallback)
 time_limit_s: 0.0 # [s] OSQP wall-clock limit per pass, 0 = none: a wall-clock limit makes answers depend on the machine's load; set it for real-time use
 accept_tolerance: 1.0e-03 # [row units] hard-row violation allowed on accepted results
 kinematic_fallback: true # an answer still failing the kinematic re-check after the last pass falls back to the learned plan (accepted = feasible); false returns it, flagged in its violation report

@@ -237,6 +237,7 @@ def _bench_sample(
             if res.found
             else math.nan
         ),
+        rescued_passes=res.rescued_passes,
     )
 
 
@@ -331,6 +332,7 @@ def _summarise(
                        for r in rows])  # fmt: skip
     kin_solved = _share([r.kinematic_after for r in solved])
     between = _share([r.between_knot_excess > 0.01 for r in solved])
+    rescued = sum(r.rescued_passes for r in rows)
     fallback = 1.0 - _share(found) if rows else math.nan
     measured = {
         "median_ms": refiner.median_ms,
@@ -380,6 +382,8 @@ def _summarise(
         nlp_xy_gap_median_m=float(np.median(nlp_gaps)) if nlp_gaps.size else math.nan,
         nlp_xy_gap_max_m=float(nlp_gaps.max()) if nlp_gaps.size else math.nan,
         one_pass_share=_share([r.found and r.scp_passes == 1 for r in rows]),
+        rescued_sample_share=_share([r.rescued_passes > 0 for r in rows]),
+        rescued_pass_share=rescued / max(sum(r.scp_passes for r in rows), 1),
         collision_unavoidable=unavoidable,
         collision_unmarked=unmarked,
         between_knot_excess_max=max((r.between_knot_excess for r in solved), default=math.nan),

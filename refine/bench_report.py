@@ -99,7 +99,8 @@ def format_refine_bench(result: RefineBenchResult) -> str:
         f"ppad bench refine: {s.samples} samples ({s.distinct_records} distinct records, noisy "
         f"GT-future plans), {cpu}, scp_passes {cfg.scp_passes}, eps {cfg.eps_abs:g} abs / "
         f"{cfg.eps_rel:g} rel, "
-        f"polishing {'on' if cfg.polishing else 'off'}; {s.wall_s:.1f} s wall",
+        f"polishing {'on' if cfg.polishing else 'off'}, OSQP cap {cfg.max_iter} iterations then "
+        f"{cfg.stall_solver}; {s.wall_s:.1f} s wall",
         "",
         f"{'solver (on the final QP of each sample)':<40}{'samples':>8}{'median ms':>11}"
         f"{'p95 ms':>9}{'found':>8}",
@@ -166,6 +167,10 @@ def format_refine_bench(result: RefineBenchResult) -> str:
             target("fallback_rate"),
         ),
         row("solved in one SCP pass (share of all samples)", _pct(s.one_pass_share)),
+        row(
+            "passes OSQP stalled on, solved by the stall solver: samples / passes",
+            f"{_pct(s.rescued_sample_share)} / {_pct(s.rescued_pass_share)}",
+        ),
         row(
             "between knots (every 10 ms): worst excess / share > 1%",
             f"{_pct(s.between_knot_excess_max)} / {_pct(s.between_knot_excess_share)}",

@@ -75,7 +75,8 @@ class RefineBenchSample:
     baselines on `RefineResult.problem` (empty when nothing was built); nlp: the bicycle NLP
     (None when not run on this sample); between_knot_excess: [-] how far the worst kinematic
     quantity of the accepted trajectory, sampled every 10 ms, goes past its limit
-    (`refine.between_knots`; NaN on fallback).
+    (`refine.between_knots`; NaN on fallback); rescued_passes: passes OSQP stalled on that
+    cfg.stall_solver solved (`RefineResult.rescued_passes`).
     """
 
     sample_token: str
@@ -97,6 +98,7 @@ class RefineBenchSample:
     solvers: tuple[SolverRun, ...]
     nlp: SolverRun | None
     between_knot_excess: float = float("nan")
+    rescued_passes: int = 0
 
     def solver(self, name: str) -> SolverRun | None:
         """The run of solver `name` on this sample, None when it did not run."""
@@ -147,6 +149,8 @@ class RefineBenchSummary:
     trajectory (after; on fallback the plan again) violate (`CollisionFlags`), *_after_solved
     over solved samples only; nlp_xy_gap_*: [m] distance of the nlp answer from the QP's;
     one_pass_share: share of all samples solved (accepted) in a single SCP pass;
+    rescued_sample_share / rescued_pass_share: share of all samples with a pass OSQP stalled
+    on that cfg.stall_solver solved, and share of all passes that were;
     collision_unavoidable / collision_unmarked: shares of all samples whose returned
     trajectory collides (fcl, continuous) with the status "collision unavoidable" / any
     other status;
@@ -183,6 +187,8 @@ class RefineBenchSummary:
     nlp_xy_gap_median_m: float
     nlp_xy_gap_max_m: float
     one_pass_share: float
+    rescued_sample_share: float
+    rescued_pass_share: float
     collision_unavoidable: float
     collision_unmarked: float
     between_knot_excess_max: float

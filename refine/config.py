@@ -105,7 +105,10 @@ class RefineConfig:
     # default 0 times them by a share of the setup time: answers would depend on the clock)
     osqp_adaptive_rho_tolerance: float = 2.0  # [-] OSQP rho update threshold (default 5;
     # 2 needs ~20% fewer iterations on the bench problems)
-    max_iter: int = 2000  # [-] OSQP iteration cap per pass (the deterministic limit)
+    max_iter: int = 400  # [-] OSQP iteration cap per solve (the deterministic limit); a pass
+    # whose OSQP answer is not "solved" with every hard row held then goes to stall_solver
+    stall_solver: str = "piqp"  # the interior-point solver (a qpsolvers name) that solves a
+    # pass OSQP stalls on (`osqp_workspace.rescue`); "none": OSQP alone (its answer or fallback)
     time_limit_s: float = 0.0  # [s] OSQP wall-clock limit per pass, 0 = none: a wall-clock
     # limit makes answers depend on the machine's load; set it for real-time use
     accept_tolerance: float = 1e-3  # [row units] hard-row violation allowed on accepted results
@@ -171,6 +174,10 @@ class RefineConfig:
                 raise RefineConfigError(
                     f"RefineConfig.{name}: expected >= {lo}, got {getattr(self, name)}"
                 )
+        if not self.stall_solver:
+            raise RefineConfigError(
+                "RefineConfig.stall_solver: expected a qpsolvers solver name or 'none', got ''"
+            )
         if self.backend not in BACKENDS:
             raise RefineConfigError(
                 f"RefineConfig.backend: expected one of {BACKENDS}, got {self.backend!r}"

@@ -8,6 +8,11 @@ rho reset refactorises the KKT matrix, so it is done only when adaptive rho move
 (`osqp` `info.rho_updates`); rho updates come every cfg.osqp_adaptive_rho_interval
 iterations (OSQP's default times them by a share of the setup time, which would make an
 answer depend on the clock).
+
+OSQP is capped at cfg.max_iter iterations per solve; a pass it leaves unsolved (not
+"solved", or a hard row missed) goes to cfg.stall_solver (`rescue`: piqp, an interior-point
+method, by default), and the next pass warm-starts from that answer; a pass stopped by
+cfg.time_limit_s is not (a wall-clock budget is not extended).
 """
 
 from __future__ import annotations
@@ -18,9 +23,10 @@ import numpy as np
 import osqp
 
 from refine.config import RefineConfig
+from refine.exceptions import RefineConfigError
 from refine.problem import PreparedSample, RefineProblem
 
-__all__ = ["OsqpWorkspace", "osqp_settings", "solve_to_rows"]
+__all__ = ["OsqpWorkspace", "check_stall_solver", "osqp_settings", "rescue", "solve_to_rows"]
 
 _NO_TIME_LIMIT_S = 1e10  # OSQP's default: effectively off
 _RHO0 = 0.1  # OSQP's default initial ADMM step; reset per sample (adaptive rho moves it)
@@ -76,16 +82,18 @@ class OsqpWorkspace:
         self.solver: osqp.OSQP | None = None
         self._pattern: tuple[int, int, int] | None = None
         self.rho_moved = False  # adaptive rho changed rho since the last reset
+        self.rescues = 0  # passes of the current sample solved by cfg.stall_solver
 
     def reset(self) -> None:
         """Forget the workspace (the next solve sets it up afresh)."""
         self.solver, self._pattern, self.rho_moved = None, None, False
 
     def start_sample(self) -> None:
-        """Back to the initial rho (only when adaptive rho moved it)."""
+        """Back to the initial rho (only when adaptive rho moved it); no rescues yet."""
         if self.solver is not None and self.rho_moved:
             self.solver.update_settings(rho=_RHO0)
         self.rho_moved = False
+        self.rescues = 0
 
     def solve(
         self, prob: RefineProblem, prep: PreparedSample, cold: bool
@@ -109,7 +117,52 @@ class OsqpWorkspace:
         info = res.info
         self.rho_moved = self.rho_moved or int(info.rho_updates) > 0
         z = np.asarray(res.x, dtype=np.float64)
+        timed_out = info.status_val == osqp.SolverStatus.OSQP_TIME_LIMIT_REACHED
+        if (self.cfg.stall_solver != "none" and not timed_out  # a wall-clock budget stays
+                and not _holds(prob, z, int(info.status_val), self.cfg)):  # fmt: skip
+            rescued = rescue(prob, self.cfg)
+            if rescued is not None:  # the next pass warm-starts from the rescued answer
+                self.solver.warm_start(x=rescued)
+                self.rescues += 1
+                return rescued, "solved", 1, iters
         return z, str(info.status), int(info.status_val), iters
+
+
+def check_stall_solver(cfg: RefineConfig) -> None:
+    """Raise RefineConfigError unless cfg.stall_solver is "none" or an installed qpsolvers
+    solver (checked when a refiner is made, not when a pass first stalls)."""
+    if cfg.stall_solver == "none":
+        return
+    import qpsolvers
+
+    if cfg.stall_solver not in qpsolvers.available_solvers:
+        raise RefineConfigError(
+            f"RefineConfig.stall_solver: {cfg.stall_solver!r} is not an installed qpsolvers "
+            f"solver; expected 'none' or one of {sorted(qpsolvers.available_solvers)}"
+        )
+
+
+def _holds(prob: RefineProblem, z: np.ndarray, status_val: int, cfg: RefineConfig) -> bool:
+    """Whether OSQP's answer z (n,) is "solved" (status 1) and holds every hard row."""
+    return bool(status_val == 1 and np.isfinite(z).all()
+                and prob.max_hard_row_violation(z) <= cfg.accept_tolerance)  # fmt: skip
+
+
+def rescue(prob: RefineProblem, cfg: RefineConfig) -> np.ndarray | None:
+    """(n,) the answer of cfg.stall_solver (an interior-point QP solver through qpsolvers) to
+    a pass OSQP stalled on, or None when it finds none whose hard rows hold either.
+
+    ADMM needs thousands of iterations on a few ill-conditioned passes (large slacks, rows
+    nearly parallel); an interior-point method solves the same QP in a few milliseconds.
+    Capping OSQP at cfg.max_iter and handing such a pass over bounds the tail latency
+    without touching the passes OSQP solves (`ppad bench refine` reports the share)."""
+    from refine.backends.qpsolvers_backend import solve_with_qpsolvers  # qpsolvers on demand
+
+    sol = solve_with_qpsolvers(prob, cfg.stall_solver, cfg)
+    if not sol.found or sol.z is None:
+        return None
+    z = np.asarray(sol.z, dtype=np.float64)
+    return z if _holds(prob, z, 1, cfg) else None
 
 
 def reference_start(prep: PreparedSample) -> np.ndarray:

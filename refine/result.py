@@ -167,6 +167,8 @@ class RefineResult:
     fcl_time_s: [s] the python-fcl checks (cfg.fcl_report; not in `total_time_s`).
     problem: the `RefineProblem` of the accepted pass (on fallback: of the last pass built;
         None when nothing was built), for benches: `objective` belongs to it.
+    rescued_passes: passes OSQP stalled on that cfg.stall_solver solved
+        (`osqp_workspace.rescue`; counted in `scp_passes`, not in `iterations`).
     """
 
     t_s: np.ndarray
@@ -189,6 +191,7 @@ class RefineResult:
     pass_statuses: tuple[str, ...] = ()
     problem: RefineProblem | None = field(default=None, repr=False, compare=False)
     fcl_time_s: float = 0.0
+    rescued_passes: int = 0
 
     def __post_init__(self) -> None:
         k = self.t_s.shape[0]

@@ -46,7 +46,12 @@ from refine.checks import violation_report
 from refine.config import RefineConfig
 from refine.inputs import RefineInput
 from refine.kinematic_rows import tightened_scales
-from refine.osqp_workspace import OsqpWorkspace, osqp_settings, solve_to_rows
+from refine.osqp_workspace import (
+    OsqpWorkspace,
+    check_stall_solver,
+    osqp_settings,
+    solve_to_rows,
+)
 from refine.passes import Pass, check_pass
 from refine.problem import (
     Linearisation,
@@ -79,6 +84,7 @@ class Refiner:
 
     def __init__(self, cfg: RefineConfig | None = None) -> None:
         self.cfg = cfg if cfg is not None else RefineConfig()
+        check_stall_solver(self.cfg)
         self._workspace = OsqpWorkspace(self.cfg)
         self._cold = True  # next solve starts from the smoothed plan (no usable warm start)
 
@@ -268,6 +274,7 @@ class Refiner:
             violations_after=step.report,
             pass_statuses=statuses,
             problem=prob,
+            rescued_passes=self._workspace.rescues,
         )
 
     def _fallback(
@@ -310,4 +317,5 @@ class Refiner:
             violations_after=before,
             pass_statuses=statuses,
             problem=prob,
+            rescued_passes=self._workspace.rescues,
         )

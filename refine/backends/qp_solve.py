@@ -80,11 +80,14 @@ def bare_osqp_solve(
 ) -> QpSolve:
     """A fresh `osqp.OSQP` set up with the problem's final matrices and solved once, by the
     Refiner's own rule (`solve_to_rows`: once more at eps / 10 if a hard row is missed): the
-    bench's "bare osqp" baseline, without problem building, SCP or checks. warm_x: (n,)
+    bench's "bare osqp" baseline, without problem building, SCP, checks or the stall rescue
+    (so with OSQP's own iteration cap, not cfg.max_iter). warm_x: (n,)
     optional primal warm start. Timed from setup to the end of solve."""
     t0 = time.perf_counter()
     s = osqp.OSQP()
-    s.setup(problem.P, problem.q, problem.A, problem.l, problem.u, **osqp_settings(cfg))
+    settings = osqp_settings(cfg)
+    del settings["max_iter"]  # OSQP alone, no stall rescue: its own cap (4000)
+    s.setup(problem.P, problem.q, problem.A, problem.l, problem.u, **settings)
     if warm_x is not None:
         s.warm_start(x=warm_x)
     with warnings.catch_warnings():

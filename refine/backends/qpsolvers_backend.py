@@ -65,10 +65,13 @@ def to_qpsolvers_problem(problem: RefineProblem) -> qpsolvers.Problem:
 
 
 def _solver_kwargs(solver: str, cfg: RefineConfig, extra: dict[str, Any] | None) -> dict[str, Any]:
-    """Backend settings: OSQP gets the config's own settings at eps / 10; others their defaults;
+    """Backend settings: OSQP gets the config's own settings at eps / 10 (with OSQP's own
+    iteration cap: the Refiner's cfg.max_iter is where it hands a pass to cfg.stall_solver,
+    and this path has no rescue); others their defaults;
     `extra` (solver keyword arguments, e.g. {"tol_gap_abs": 1e-7} for clarabel) on top."""
     kw: dict[str, Any] = dict(osqp_settings(cfg)) if solver == "osqp" else {}
     kw.pop("verbose", None)
+    kw.pop("max_iter", None)  # no stall rescue here: OSQP's own cap (4000), not cfg.max_iter
     if solver == "osqp":  # one solve, no continuation (`solve_to_rows`): start at eps / 10
         kw["eps_abs"], kw["eps_rel"] = 0.1 * cfg.eps_abs, 0.1 * cfg.eps_rel
     kw.update(extra or {})

@@ -152,3 +152,7 @@ def test_bench_reports_the_one_pass_share_and_the_excess_between_knots(bench_run
     assert s.timing("qpsolvers-piqp") is not None
     text = format_refine_bench(res)
     assert "solved in one SCP pass" in text and "between knots (every 10 ms)" in text
+    passes = sum(r.scp_passes for r in res.samples)
+    assert s.rescued_pass_share == sum(r.rescued_passes for r in res.samples) / passes
+    assert s.rescued_sample_share == sum(r.rescued_passes > 0 for r in res.samples) / s.samples
+    assert "solved by the stall solver" in text and "then piqp" in text
