@@ -87,11 +87,13 @@ def fill_boundary_rows(
     xy_lin: np.ndarray,
     heading: np.ndarray,
     cfg: RefineConfig,
+    tangent: np.ndarray | None = None,
 ) -> np.ndarray:
     """Fill the boundary rows (module docstring); returns (2, K) bool active (left, right).
 
     segments: the finite boundary segments (`boundary_segments`, `RefineInput.boundary_segments`);
-    xy_lin: (K, 2) [m]; heading: (K,) [rad] (linearisation).
+    xy_lin: (K, 2) [m]; heading: (K,) [rad] (linearisation); tangent: optional (K, 2)
+    (cos, sin) of heading (computed once per pass).
     """
     k = layout.num_knots
     rows = layout.rows["boundary"]
@@ -100,8 +102,10 @@ def fill_boundary_rows(
     block[..., 0], block[..., 1], block[..., 2] = sc, 0.0, sc
     l[rows], u[rows] = -np.inf, np.inf
     active = np.zeros((2, k), dtype=bool)
-    tx, ty = np.cos(heading), np.sin(heading)  # (K,) tangent; left normal (-ty, tx)
-    c = xy_lin + cfg.ego_center_ahead_m * np.stack([tx, ty], axis=-1)
+    if tangent is None:
+        tangent = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
+    tx, ty = tangent[:, 0], tangent[:, 1]  # (K,) tangent; left normal (-ty, tx)
+    c = xy_lin + cfg.ego_center_ahead_m * tangent
     reach = cfg.boundary_activation_m + cfg.boundary_margin_m + cfg.ego_half_diagonal_m
     q0, q1, poly = near_segments(*segments, c, reach)
     if q0.shape[0] == 0:

@@ -102,10 +102,12 @@ def fill_collision_rows(
     xy_lin: np.ndarray,
     heading: np.ndarray,
     cfg: RefineConfig,
+    tangent: np.ndarray | None = None,
 ) -> np.ndarray:
     """Fill the collision rows (module docstring); returns (S, K) bool active rows (k >= 1).
 
-    xy_lin: (K, 2) [m] linearisation positions; heading: (K,) [rad] linearisation heading.
+    xy_lin: (K, 2) [m] linearisation positions; heading: (K,) [rad] linearisation heading;
+    tangent: optional (K, 2) (cos, sin) of heading (computed once per pass).
     """
     s, k = layout.num_slots, layout.num_knots
     rows = layout.rows["collision"]
@@ -117,8 +119,10 @@ def fill_collision_rows(
     if s == 0 or not (slot_agent >= 0).any():
         return active
     c_all, yaw_all, half_all, valid_all = slot_boxes(agents, slot_agent, slot_mode)
-    ct, st = np.cos(heading), np.sin(heading)  # (K,)
-    centre = xy_lin + cfg.ego_center_ahead_m * np.stack([ct, st], axis=-1)  # (K, 2)
+    if tangent is None:
+        tangent = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
+    ct, st = tangent[:, 0], tangent[:, 1]  # (K,)
+    centre = xy_lin + cfg.ego_center_ahead_m * tangent  # (K, 2)
     gap = np.hypot(centre[:, 0] - c_all[..., 0], centre[:, 1] - c_all[..., 1])
     reach = np.hypot(half_all[:, :1], half_all[:, 1:]) + cfg.ego_half_diagonal_m  # (S, 1)
     active = valid_all & (gap - reach < cfg.activation_radius_m)

@@ -86,6 +86,8 @@ class RefineConfig:
     scp_speed_factor: float = 0.7  # [-] passes >= 2 bound lateral rows at this fraction of
     # min(previous answer's, learned plan's) speed: curvature = a_lat / v^2 if it brakes further
     trust_region_m: float = 2.0  # [m] |p_k - p_lin_k| per axis on passes after the first
+    escape_pass: bool = True  # an answer that still overlaps an agent gets one more pass,
+    # linearised along the first collision-free escape of the ego (`refine/unavoidable.py`)
 
     # --- backend
     backend: str = "osqp"  # "osqp" (persistent OSQP, the fast path) | "qpsolvers" | "nlp"

@@ -108,6 +108,14 @@ def limit_ratios(dense: DenseTrajectory, cfg: RefineConfig) -> tuple[np.ndarray,
     return r_lat, r_lon
 
 
+def _tangent(heading: np.ndarray) -> np.ndarray:
+    """(K, 2) unit tangents (cos, sin) of headings (K,) [rad]."""
+    t = np.empty((heading.shape[0], 2))
+    np.cos(heading, out=t[:, 0])
+    np.sin(heading, out=t[:, 1])
+    return t
+
+
 def constant_kinematic_entries(coo: np.ndarray, layout: ProblemLayout, dt: float) -> None:
     """Write the sample-independent jerk-row coefficients into `coo` (A data, COO order): the
     rows read d_i . (a_{k+1} - a_k), in acceleration units (the jerk times dt, so a row's
@@ -131,6 +139,7 @@ def fill_kinematic_rows(
     lat_scale: np.ndarray | None = None,
     lon_scale: np.ndarray | None = None,
     margin: float | None = None,
+    tangent: np.ndarray | None = None,
 ) -> None:
     """Fill the speed / accel / yaw-rate / heading / jerk rows' coefficients (A data `coo`)
     and bounds (l, u), every limit times 1 - margin (default cfg.row_margin).
@@ -140,11 +149,12 @@ def fill_kinematic_rows(
     velocity keeps the linearisation heading exactly), or None: no cone rows (the first pass:
     the learned plan's own heading may be impossible to follow, e.g. a sideways jump);
     lat_scale / lon_scale: optional (K,) factors on the lateral / longitudinal acceleration
-    bounds.
+    bounds; tangent: optional (K, 2) (cos, sin) of heading (computed once per pass).
     """
     lim = cfg.limits
-    t = np.stack([np.cos(heading[1:]), np.sin(heading[1:])], axis=1)  # (K-1, 2)
-    n = np.stack([-t[:, 1], t[:, 0]], axis=1)
+    t = _tangent(heading)[1:] if tangent is None else tangent[1:]  # (K-1, 2)
+    n = np.empty_like(t)
+    n[:, 0], n[:, 1] = -t[:, 1], t[:, 0]
     margin = cfg.row_margin if margin is None else margin
     scale = 1.0 - margin
     layout.A_block(coo, "speed")[:] = t

@@ -28,7 +28,6 @@ from refine.inputs import RefineInput
 from refine.kinematic_rows import constant_kinematic_entries, fill_kinematic_rows
 from refine.layout import ProblemLayout, layout_for
 from refine.reference import (
-    frames,
     held_heading,
     initial_accel,
     reachable_heading,
@@ -277,14 +276,17 @@ def relinearise(prep: PreparedSample, linearisation: Linearisation | None = None
     coo, l, u = coo0.copy(), l0.copy(), u0.copy()  # noqa: E741
     l[layout.rows["initial"]] = u[layout.rows["initial"]] = prep.init
     scales = {"lat_scale": linearisation.lat_scale, "lon_scale": linearisation.lon_scale}
-    fill_kinematic_rows(coo, l, u, layout, heading, speed, cfg, cone, margin=margin, **scales)
+    tangent = np.empty((heading.shape[0], 2))  # the heading's trigonometry, once per pass
+    np.cos(heading, out=tangent[:, 0])
+    np.sin(heading, out=tangent[:, 1])
+    fill_kinematic_rows(coo, l, u, layout, heading, speed, cfg, cone, margin=margin,
+                        tangent=tangent, **scales)  # fmt: skip
     if linearisation.trust_region:
         tr = layout.rows["trust"]
         centre = np.concatenate([linearisation.xy[1:, 0], linearisation.xy[1:, 1]])
         l[tr], u[tr] = centre - cfg.trust_region_m, centre + cfg.trust_region_m
-    t_lin, _ = frames(heading)
     slot_agent, slot_mode = select_slots(
-        prep.agents, linearisation.xy + cfg.ego_center_ahead_m * t_lin, cfg,
+        prep.agents, linearisation.xy + cfg.ego_center_ahead_m * tangent, cfg,
         linearisation.priority,
     )  # fmt: skip
     coll = fill_collision_rows(
@@ -298,9 +300,10 @@ def relinearise(prep: PreparedSample, linearisation: Linearisation | None = None
         linearisation.xy,
         heading,
         cfg,
+        tangent,
     )
     bnd = fill_boundary_rows(
-        coo, l, u, layout, inp.boundary_segments, linearisation.xy, heading, cfg
+        coo, l, u, layout, inp.boundary_segments, linearisation.xy, heading, cfg, tangent
     )
     return RefineProblem(
         P_data=prep.P_data,

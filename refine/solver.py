@@ -22,10 +22,13 @@ Per sample (REFINE.md, research §2.6):
    accepted plan meets every kinematic limit; `kinematic_fallback` false returns the last
    accepted pass, flagged in `violations_after`) or none was accepted, the learned plan comes
    back unchanged (`found=False`) with OSQP's status and the reason;
-7. an accepted answer that still overlaps a predicted agent box at some knot is returned with
-   the status "collision unavoidable" when no escape of the ego is collision free
-   (`refine/unavoidable.py`), else "collision not avoided" (`result.accepted_status`), never
-   as a clean "solved".
+7. when the chosen answer still overlaps a predicted agent box at some knot, the ego's escapes
+   (`refine/unavoidable.py`: brake / hold / accelerate, straight and steering) are tried: with
+   none collision free the answer is returned with the status "collision unavoidable"; else
+   one more pass is linearised along the first clear escape (trust region around it, every
+   overlapped pair slotted first), its answer taken when it is feasible and ranks better, and
+   an answer that still overlaps reads "collision not avoided" (`result.accepted_status`),
+   never a clean "solved".
 
 The learned plan's own checks (`violations_before`) are not computed on the solve's path
 (`result.LazyReport`) unless a "solved inaccurate" post-check needs them.
@@ -69,7 +72,7 @@ from refine.result import (
     ViolationReport,
     accepted_status,
 )
-from refine.unavoidable import no_escape
+from refine.unavoidable import clear_escape
 
 __all__ = ["Refiner", "osqp_settings", "solve_to_rows"]
 
@@ -155,6 +158,7 @@ class Refiner:
         before = LazyReport(  # the learned plan's checks: only when needed
             lambda: violation_report(prep.reference, prep.agents, inp.boundary_segments, cfg)
         )
+        times = [0.0, 0.0]  # [s] building + checking, solving (`_pass` adds to them)
 
         lin: Linearisation | None = None
         best: Pass | None = None  # the best kinematically feasible pass
@@ -165,21 +169,11 @@ class Refiner:
         statuses: list[str] = []
         iterations, reason, last_prob = 0, None, None
         for _ in range(cfg.scp_passes):
-            tb = time.perf_counter()
-            prob = last_prob = relinearise(prep, lin)
-            ts = time.perf_counter()
-            build_s += ts - tb
-            try:
-                z, status, status_val, iters = self._solve(prob, prep)
-            except ValueError as exc:  # OSQP refuses the data (osqp.OSQPException is one)
-                z, status, status_val, iters = np.full(prob.layout.n, np.nan), "error", -1, 0
-                reason = f"osqp error: {exc}"
-            solve_s += time.perf_counter() - ts
+            prob, step, why, status, iters, error = self._pass(prep, lin, before, times)
+            last_prob = prob
+            reason = reason or error
             statuses.append(status)
             iterations += iters
-            tc = time.perf_counter()
-            step, why = check_pass(prob, z, status, status_val, before.get, prep.agents, inp, cfg)
-            build_s += time.perf_counter() - tc
             if step is None:
                 self._cold = True
                 reason = reason or why
@@ -211,6 +205,22 @@ class Refiner:
             lin = Linearisation(step.dense.xy, step.dense.velocity, True, lat, lon,
                                 priority=priority)  # fmt: skip
         chosen = best if (best is not None or cfg.kinematic_fallback) else last
+        unavoidable = False
+        if chosen is not None and chosen.report.collides:
+            escape = clear_escape(inp, prep.agents, cfg)
+            unavoidable = escape is None
+            if escape is not None and cfg.escape_pass:  # one more pass, around the escape
+                seen = chosen.report.colliding_pairs
+                if priority is not None and seen is not None:
+                    seen = priority | seen
+                lin = Linearisation(escape.xy, escape.velocity, True, lat, lon, priority=seen)
+                _, step, _, status, iters, _ = self._pass(prep, lin, before, times)
+                statuses.append(status)
+                iterations += iters
+                if step is not None and step.feasible and step.rank < chosen.rank:
+                    chosen = step
+        build_s += times[0]
+        solve_s = times[1]
         if chosen is None and last is not None and last.report.kinematics is not None:
             kin = last.report.kinematics  # the contract: an accepted plan meets every limit
             where = ""
@@ -233,27 +243,54 @@ class Refiner:
                 solve_s,
                 last_prob,
             )
-        return self._result(inp, prep, chosen, before, tuple(statuses), iterations, build_s,
-                            solve_s)  # fmt: skip
+        return self._result(inp, chosen, before, tuple(statuses), iterations, build_s, solve_s,
+                            unavoidable)  # fmt: skip
 
     # ------------------------------------------------------------------ results
+
+    def _pass(
+        self,
+        prep: PreparedSample,
+        lin: Linearisation | None,
+        before: LazyReport,
+        times: list[float],
+    ) -> tuple[RefineProblem, Pass | None, str | None, str, int, str | None]:
+        """Build, solve and check one pass linearised at `lin` (None: the first pass's): (its
+        problem, the accepted pass or None, why not, OSQP's status, its iterations, an OSQP
+        error message or None); adds the solve time to times[1], building and checking to
+        times[0]."""
+        tb = time.perf_counter()
+        prob = relinearise(prep, lin)
+        ts = time.perf_counter()
+        times[0] += ts - tb
+        error = None
+        try:
+            z, status, status_val, iters = self._solve(prob, prep)
+        except ValueError as exc:  # OSQP refuses the data (osqp.OSQPException is one)
+            z, status, status_val, iters = np.full(prob.layout.n, np.nan), "error", -1, 0
+            error = f"osqp error: {exc}"
+        tc = time.perf_counter()
+        times[1] += tc - ts
+        step, why = check_pass(prob, z, status, status_val, before.get, prep.agents, prep.inp,
+                               self.cfg)  # fmt: skip
+        times[0] += time.perf_counter() - tc
+        return prob, step, why, status, iters, error
 
     def _result(
         self,
         inp: RefineInput,
-        prep: PreparedSample,
         step: Pass,
         before: LazyReport,
         statuses: tuple[str, ...],
         iterations: int,
         build_s: float,
         solve_s: float,
+        unavoidable: bool,
     ) -> RefineResult:
         prob, z, dense = step.problem, step.z, step.dense
         lay = prob.layout
         stride = self.cfg.knots_per_waypoint
         slack = z[np.concatenate([lay.s_coll.reshape(-1), lay.s_bnd.reshape(-1)])]
-        unavoidable = step.report.collides and no_escape(inp, prep.agents, self.cfg)
         return RefineResult(
             t_s=dense.t,
             xy=dense.xy,

@@ -1,64 +1,340 @@
 """Whether a collision with the predicted agents is one no plan can avoid
-(`STATUS_COLLISION_UNAVOIDABLE`).
+(`STATUS_COLLISION_UNAVOIDABLE`), and the first escape that avoids it.
 
-An accepted answer that still overlaps a forecast box is "collision unavoidable" when each of
-the ego's longitudinal escapes along its current heading also overlaps a considered box at
-some knot 0..K-1: braking as hard as the limits allow, holding its speed and accelerating as
-hard as they allow (jerk-limited from the pinned a_0, speed kept in [0, max_speed]). That
-covers a box on the ego at t = 0 (every escape starts there), one closing faster than the
-ego can brake (an oncoming car in the ego's lane reaches it wherever it stops) and a queue
-(braking is hit from behind, accelerating runs into the car ahead). When some escape is
-clear, the answer's overlap is the refiner's failure ("collision not avoided"), e.g. a pair
-left out of the collision slots. The escapes do not steer: a swerve that clears everything
-is not looked for. Planning frame [m]; knots every knot_dt_s; the unscaled limits (what the
-car can do, not the rows' margins).
+An accepted answer that still overlaps a forecast box is "collision unavoidable" when every
+escape of the ego also overlaps a considered, valid box at some knot 0..K-1; when one is
+clear, the overlap is the refiner's failure ("collision not avoided", e.g. a pair left out of
+the collision slots), and that escape (`clear_escape`) is a collision-free start for another
+pass. The escapes, in the order they are tried:
+
+- straight: brake as hard as the limits allow, hold the speed, accelerate as hard as they
+  allow, along the ego's current heading (a lateral a_0 is released). They cover a box on the
+  ego at t = 0 (every escape starts there), one closing faster than the ego can brake and a
+  queue (braking is hit from behind, accelerating runs into the car ahead). The road
+  boundaries are not tested (a stop on a boundary is still a stop);
+- steering: the same three longitudinal targets and a soft brake (half the deceleration
+  limit), each turning left and right as hard as the car may at its speed, a_lat =
+  min(max_lat_accel, max_curvature v^2, max_yaw_rate v); then the same with the lateral
+  target 0 from `_STRAIGHTEN_S` on (a swerve that straightens). A steering escape must also
+  keep its footprint off every road boundary segment: a swerve off the road is no escape.
+
+Each escape starts at the QP's knot 0 (position (0, 0), v_0 = the ego velocity, a_0 =
+`initial_accel`) and moves its acceleration vector towards its target (longitudinal, lateral
+in the velocity frame) by one jerk per knot interval, |jerk| <= max_jerk, as the QP does. The
+longitudinal target is released so that the car comes to rest without reversing (a^2 / 2j <=
+v, as `initial_accel`) and stays under max_speed; a braking escape's lateral target is the
+bound `_LOOKAHEAD_S` ahead (the bound falls with the speed, the acceleration lags). Each knot's
+acceleration is clipped into that knot's limits in its own velocity frame (held below 0.5
+m/s), so the knot states pass `check_kinematics`; an escape whose clipped acceleration would
+need more jerk is left out. The limits are the QP rows' (times 1 - cfg.row_margin): an escape
+is a plan the refiner could have returned. Speed and heading are integrated at the knots,
+positions in `_FINE_STEPS` steps per knot interval. Planning frame [m]; knots every
+knot_dt_s. The agent and boundary tests are `refine.checks.agent_overlap` (first_knot 0) and
+`boundary_crossing_knots`, batched over the escapes.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
+from ppad_opt.boxes import rect_corners, sat_overlap_centred
+from ppad_opt.kinematics import MIN_SPEED_FOR_HEADING_MPS
 from refine.agents import AgentKnots
-from refine.checks import agent_overlap, footprint_centres
+from refine.boundary_rows import Segments
 from refine.config import RefineConfig
 from refine.inputs import RefineInput
 from refine.reference import held_heading, initial_accel
 
-__all__ = ["escape_trajectories", "no_escape"]
+__all__ = ["Escape", "clear_escape", "escapes", "no_escape"]
 
-_FINE_STEPS = 10  # integration steps per knot interval
+_FINE_STEPS = 10  # position integration steps per knot interval
+_RELEASE_JERK_SHARE = 0.8  # [-] of the jerk limit assumed to release a_lon at rest / max speed
+_LOOKAHEAD_S = 0.5  # [s] a braking escape's lateral target is the bound this far ahead
+_STRAIGHTEN_S = 1.0  # [s] the straightening escapes' lateral target is 0 from here on
+# (longitudinal target as a share of max_decel (< 0) / max_accel (> 0), name)
+_LONGITUDINAL: tuple[tuple[float, str], ...] = (
+    (-1.0, "brake"),
+    (0.0, "hold"),
+    (1.0, "accelerate"),
+    (-0.5, "soft-brake"),
+)
 
 
-def escape_trajectories(inp: RefineInput, cfg: RefineConfig) -> tuple[np.ndarray, float]:
-    """(3, K, 2) [m] positions of the brake / hold / accelerate escapes at the knots and their
-    heading [rad] (the ego's velocity direction, +y at rest)."""
-    lim = cfg.limits
+@dataclass(frozen=True)
+class Escape:
+    """One escape's states at the K knots (planning frame, knots every knot_dt_s).
+
+    name: e.g. "brake", "hold+left", "soft-brake+right+straight"; steers: whether it turns
+    (then it must stay off the road boundaries); xy: (K, 2) [m], xy[0] = (0, 0); velocity:
+    (K, 2) [m/s], velocity[0] = the ego's; accel: (K, 2) [m/s^2], accel[0] =
+    `initial_accel`; heading: (K,) [rad] the velocity direction, held below 0.5 m/s (the
+    ego's before it moves): the footprints' heading.
+    """
+
+    name: str
+    steers: bool
+    xy: np.ndarray
+    velocity: np.ndarray
+    accel: np.ndarray
+    heading: np.ndarray
+
+
+@dataclass(frozen=True)
+class _Batch:
+    """The escapes that stay within the limits, stacked: names (E,), steers (E,) bool, xy,
+    velocity, accel (E, K, 2) [m, m/s, m/s^2], heading (E, K) [rad]."""
+
+    names: tuple[str, ...]
+    steers: np.ndarray
+    xy: np.ndarray
+    velocity: np.ndarray
+    accel: np.ndarray
+    heading: np.ndarray
+
+    def escape(self, i: int) -> Escape:
+        """Escape i."""
+        return Escape(self.names[i], bool(self.steers[i]), self.xy[i], self.velocity[i],
+                      self.accel[i], self.heading[i])  # fmt: skip
+
+
+def _targets() -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[str, ...]]:
+    """(E,) longitudinal share, side (+1 left, -1 right, 0 straight) and straightening time
+    [s] of the escapes, and their names, in the order they are tried."""
+    rows = [(share, 0.0, np.inf, name) for share, name in _LONGITUDINAL[:3]]
+    rows += [
+        (share, side, t_end, f"{name}+{side_name}{suffix}")
+        for t_end, suffix in ((np.inf, ""), (_STRAIGHTEN_S, "+straight"))
+        for share, name in _LONGITUDINAL
+        for side, side_name in ((1.0, "left"), (-1.0, "right"))
+    ]
+    share, side, until, names = zip(*rows, strict=True)
+    return np.array(share), np.array(side), np.array(until), names
+
+
+@dataclass(frozen=True)
+class _Limits:
+    """The QP rows' limits (cfg.limits times 1 - cfg.row_margin) as (E,) arrays: numpy is
+    about twice as fast on two small arrays as on an array and a float. dec: -max_decel,
+    acc: max_accel, lat: max_lat_accel [m/s^2]; kappa [1/m]; yaw [rad/s]; step: the most a
+    may change in a knot interval, max_jerk dt [m/s^2]; release: twice the jerk a release
+    of a_lon assumes [m/s^3]; cap: the speed cap (max_speed, or v_0 above it) [m/s]."""
+
+    dec: np.ndarray
+    acc: np.ndarray
+    lat: np.ndarray
+    kappa: np.ndarray
+    yaw: np.ndarray
+    step: np.ndarray
+    release: np.ndarray
+    cap: np.ndarray
+
+    @classmethod
+    def of(cls, cfg: RefineConfig, e: int, speed0: float) -> _Limits:
+        """The limits of `cfg` for E escapes from speed speed0 [m/s]."""
+        lim, scale = cfg.limits, 1.0 - cfg.row_margin
+
+        def full(value: float) -> np.ndarray:
+            return np.full(e, value)
+
+        return cls(
+            dec=full(-scale * lim.max_decel_mps2),
+            acc=full(scale * lim.max_accel_mps2),
+            lat=full(scale * lim.max_lat_accel_mps2),
+            kappa=full(scale * lim.max_curvature_per_m),
+            yaw=full(scale * lim.max_yaw_rate_rps),
+            step=full(scale * lim.max_jerk_mps3 * cfg.knot_dt_s),
+            release=full(2.0 * _RELEASE_JERK_SHARE * scale * lim.max_jerk_mps3),
+            cap=full(max(scale * lim.max_speed_mps, speed0)),
+        )
+
+    def lat_bound(self, speed: np.ndarray) -> np.ndarray:
+        """(E,) [m/s^2] min(max_lat_accel, max_curvature v^2, max_yaw_rate v) at speeds (E,)."""
+        return np.minimum(np.minimum(self.kappa * speed, self.yaw) * speed, self.lat)
+
+
+def _integrate(inp: RefineInput, cfg: RefineConfig) -> _Batch:
+    """Every escape (module docstring), those that stay within the limits kept."""
+    share, side, until, names = _targets()
     v0 = inp.ego_velocity_mps
-    heading = float(held_heading(v0[None], np.array([np.pi / 2]))[0])
-    t_hat = np.array([np.cos(heading), np.sin(heading)])
-    a0 = float(initial_accel(inp, cfg) @ t_hat)
-    dt = cfg.knot_dt_s / _FINE_STEPS
-    steps = (cfg.num_knots - 1) * _FINE_STEPS
-    out = np.zeros((3, cfg.num_knots, 2))
-    for i, target in enumerate((-lim.max_decel_mps2, 0.0, lim.max_accel_mps2)):
-        s, v, a = 0.0, float(np.hypot(v0[0], v0[1])), a0
-        for step in range(1, steps + 1):
-            a += float(np.clip(target - a, -lim.max_jerk_mps3 * dt, lim.max_jerk_mps3 * dt))
-            v_next = min(max(v + a * dt, 0.0), lim.max_speed_mps)
-            s += 0.5 * (v + v_next) * dt
-            v = v_next
-            if step % _FINE_STEPS == 0:
-                out[i, step // _FINE_STEPS] = s * t_hat
-    return out, heading
+    s0 = float(np.hypot(v0[0], v0[1]))
+    th0 = float(held_heading(v0[None], np.array([np.pi / 2]))[0])
+    a0 = initial_accel(inp, cfg)
+    lim = _Limits.of(cfg, share.shape[0], s0)
+    lon_target = np.where(share < 0, -share * lim.dec, share * lim.acc)
+    side_k = np.where(cfg.knot_dt_s * np.arange(cfg.num_knots)[:, None] < until, side, 0.0)
+    lon0 = a0[0] * np.cos(th0) + a0[1] * np.sin(th0)
+    lat0 = a0[1] * np.cos(th0) - a0[0] * np.sin(th0)
+    speed, heading, frame, lon, lat, ok = _knots(s0, th0, lon0, lat0, lon_target, side_k, lim,
+                                                 cfg.knot_dt_s)  # fmt: skip
+    keep = np.flatnonzero(ok)
+    speed, heading, frame, lon, lat = (x[:, keep] for x in (speed, heading, frame, lon, lat))
+    c, n = np.cos(frame), np.sin(frame)
+    accel = np.stack([lon * c - lat * n, lon * n + lat * c], axis=-1)
+    accel[0] = a0
+    vel = np.stack([speed * np.cos(heading), speed * np.sin(heading)], axis=-1)
+    vel[0] = v0
+    xy = _positions(speed, heading, lon, float(lim.cap[0]), cfg.knot_dt_s)
+    return _Batch(tuple(names[i] for i in keep), side[keep] != 0, xy.swapaxes(0, 1),
+                  vel.swapaxes(0, 1), accel.swapaxes(0, 1), _held(vel, th0).T)  # fmt: skip
+
+
+def _knots(
+    s0: float,
+    th0: float,
+    lon0: float,
+    lat0: float,
+    lon_target: np.ndarray,
+    side_k: np.ndarray,
+    lim: _Limits,
+    dt: float,
+) -> tuple[np.ndarray, ...]:
+    """The escapes knot by knot from speed s0 [m/s], heading th0 [rad] and acceleration
+    (lon0, lat0) [m/s^2] in that heading's frame, towards lon_target (E,) and side_k (K, E)
+    times the lateral bound (module docstring). Returns (K, E) speed, heading (held below
+    0.5 m/s), frame (the heading lon / lat refer to: the velocity's, or at a knot below 0.5
+    m/s one knot's turn past the held heading, where the checks have no curvature and 3% of
+    margin cover the turn), lon and lat accelerations, and (E,) whether each kept within
+    the limits (a jerk step reached the limits' box every knot)."""
+    k_n, e = side_k.shape
+    zero, one, tiny = np.zeros(e), np.ones(e), np.full(e, 1e-12)
+    slow, dt_e, half_dt = np.full(e, MIN_SPEED_FOR_HEADING_MPS), np.full(e, dt), np.full(e, dt / 2)
+    ahead = np.full(e, _LOOKAHEAD_S)
+    speed, heading, frame = np.full((k_n, e), s0), np.full((k_n, e), th0), np.full((k_n, e), th0)
+    lon, lat = np.full((k_n, e), lon0), np.full((k_n, e), lat0)
+    ok = np.ones(e, dtype=bool)
+    for k in range(1, k_n):
+        s, th, lon_p, lat_p = speed[k - 1], heading[k - 1], lon[k - 1], lat[k - 1]
+        fr = th + lat_p * (dt_e / np.maximum(s, slow))  # turned by a_lat / v
+        turn = fr - frame[k - 1]
+        cd, sd = np.cos(turn), np.sin(turn)
+        p_lon, p_lat = lon_p * cd + lat_p * sd, lat_p * cd - lon_p * sd  # a_{k-1} in fr
+        s_lo = np.maximum(s + half_dt * (lon_p + np.maximum(p_lon - lim.step, lim.dec)), zero)
+        b_k = lim.lat_bound(s_lo)  # holds at every speed one jerk step can give
+        q_lon = np.minimum(np.maximum(p_lon, lim.dec), lim.acc)  # the nearest a in the limits
+        q_lat = np.minimum(np.maximum(p_lat, -b_k), b_k)
+        gap = np.hypot(q_lon - p_lon, q_lat - p_lat)
+        ok &= gap <= lim.step
+        t_lon = np.minimum(np.maximum(lon_target, -np.sqrt(lim.release * s)),
+                           np.sqrt(lim.release * (lim.cap - s)))  # fmt: skip
+        s_ahead = np.maximum(s + ahead * np.minimum(lon_p, zero), zero)
+        t_lat = side_k[k] * np.minimum(lim.lat_bound(s_ahead), b_k)
+        d_lon, d_lat = t_lon - q_lon, t_lat - q_lat
+        g = np.minimum((lim.step - gap) / np.maximum(np.hypot(d_lon, d_lat), tiny), one)
+        lon[k], lat[k] = q_lon + g * d_lon, q_lat + g * d_lat  # |a - p| <= gap + g |d| <= step
+        speed[k] = np.minimum(np.maximum(s + half_dt * (lon_p + lon[k]), zero), lim.cap)
+        frame[k] = fr
+        heading[k] = np.where(speed[k] >= slow, fr, th)
+    return speed, heading, frame, lon, lat, ok
+
+
+def _held(velocity: np.ndarray, first: float) -> np.ndarray:
+    """(K, E) [rad] `held_heading` of velocities (K, E, 2) [m/s], `first` before any motion:
+    the knots' heading, but decided on |v| as the checks do (the same up to rounding)."""
+    raw = np.arctan2(velocity[..., 1], velocity[..., 0])
+    moving = np.hypot(velocity[..., 0], velocity[..., 1]) >= MIN_SPEED_FOR_HEADING_MPS
+    last = np.maximum.accumulate(np.where(moving, np.arange(raw.shape[0])[:, None], -1), axis=0)
+    return np.where(last >= 0, np.take_along_axis(raw, np.maximum(last, 0), axis=0), first)
+
+
+def _positions(
+    speed: np.ndarray, heading: np.ndarray, lon: np.ndarray, cap: float, dt: float
+) -> np.ndarray:
+    """(K, E, 2) [m] positions of knot speeds, headings and longitudinal accelerations (K, E)
+    each: between knots the speed is quadratic (a_lon linear, kept in [0, cap]) and the
+    heading linear, summed over `_FINE_STEPS` midpoints."""
+    tau = (np.arange(_FINE_STEPS) + 0.5) / _FINE_STEPS
+    dl = (lon[1:] - lon[:-1])[..., None]
+    fine = speed[:-1, :, None] + dt * tau * (lon[:-1, :, None] + 0.5 * tau * dl)
+    fine = np.minimum(np.maximum(fine, 0.0), cap) * (dt / _FINE_STEPS)
+    ang = heading[:-1, :, None] + tau * (heading[1:] - heading[:-1])[..., None]
+    xy = np.zeros((*speed.shape, 2))
+    np.cumsum((fine * np.cos(ang)).sum(-1), axis=0, out=xy[1:, :, 0])
+    np.cumsum((fine * np.sin(ang)).sum(-1), axis=0, out=xy[1:, :, 1])
+    return xy
+
+
+def escapes(inp: RefineInput, cfg: RefineConfig) -> tuple[Escape, ...]:
+    """Every escape of the ego (module docstring) that stays within the limits, in the
+    order they are tried."""
+    batch = _integrate(inp, cfg)
+    return tuple(batch.escape(i) for i in range(len(batch.names)))
+
+
+def _agent_hits(
+    centre: np.ndarray, heading: np.ndarray, agents: AgentKnots, cfg: RefineConfig
+) -> np.ndarray:
+    """(E,) whether footprints with centres (E, K, 2) [m] and headings (E, K) [rad] overlap
+    a considered, valid agent box at a knot 0..K-1 (`agent_overlap`, first_knot 0: the
+    boxes whose bounding circles touch the footprint's are SAT-tested; first the agent
+    points near the knot's bounding box of all escapes)."""
+    hit = np.zeros(centre.shape[0], dtype=bool)
+    ai, mi, ki = np.nonzero(agents.valid & agents.considered[:, :, None])  # (P,) points
+    if ai.size == 0:
+        return hit
+    pts = agents.center[ai, mi, ki]
+    reach2 = (agents.radius[ai] + cfg.ego_half_diagonal_m) ** 2
+    lo, hi = centre.min(axis=0)[ki], centre.max(axis=0)[ki]  # (P, 2)
+    out = np.maximum(lo - pts, 0.0) + np.maximum(pts - hi, 0.0)
+    near = (out * out).sum(-1) < reach2
+    ai, mi, ki, pts, reach2 = ai[near], mi[near], ki[near], pts[near], reach2[near]
+    d = pts - centre[:, ki]  # (E, P', 2)
+    ei, pi = np.nonzero((d * d).sum(-1) < reach2)
+    if ei.size == 0:
+        return hit
+    half_ego = np.array([0.5 * cfg.ego_length_m, 0.5 * cfg.ego_width_m])
+    depth = sat_overlap_centred(
+        centre[ei, ki[pi]], heading[ei, ki[pi]], half_ego, pts[pi],
+        agents.yaw[ai[pi], mi[pi], ki[pi]], agents.half_lw[ai[pi]],
+    )  # fmt: skip
+    hit[ei[depth > 0]] = True
+    return hit
+
+
+def _boundary_hits(footprints: np.ndarray, segments: Segments) -> np.ndarray:
+    """(E,) whether a footprint (E, K, 4, 2) [m] at a knot 1..K-1 meets a boundary segment
+    (`boundary_crossing_knots`: separating axes = the footprint's two and the segment
+    normal), tested where their bounding boxes meet."""
+    q0, q1, _ = segments
+    fp = footprints[:, 1:]
+    c0, c1, c2, c3 = fp[:, :, 0, None], fp[:, :, 1, None], fp[:, :, 2, None], fp[:, :, 3, None]
+    lo = np.minimum(np.minimum(c0, c1), np.minimum(c2, c3))  # (E, K-1, 1, 2)
+    hi = np.maximum(np.maximum(c0, c1), np.maximum(c2, c3))
+    s_lo, s_hi = np.minimum(q0, q1), np.maximum(q0, q1)  # (G, 2)
+    near = (lo[..., 0] <= s_hi[:, 0]) & (hi[..., 0] >= s_lo[:, 0])  # (E, K-1, G)
+    near &= (lo[..., 1] <= s_hi[:, 1]) & (hi[..., 1] >= s_lo[:, 1])
+    ei, ki, gi = np.nonzero(near)
+    box, a, b = fp[ei, ki], q0[gi], q1[gi]  # (N, 4, 2), (N, 2), (N, 2)
+    d = b - a
+    separated = np.zeros(ei.shape[0], dtype=bool)
+    for axis in (box[:, 1] - box[:, 0], box[:, 2] - box[:, 1], np.stack([-d[:, 1], d[:, 0]], -1)):
+        pb = (box * axis[:, None]).sum(-1)
+        sa, sb = (a * axis).sum(-1), (b * axis).sum(-1)
+        separated |= (pb.max(-1) < np.minimum(sa, sb)) | (pb.min(-1) > np.maximum(sa, sb))
+    hit = np.zeros(footprints.shape[0], dtype=bool)
+    hit[ei[~separated]] = True
+    return hit
+
+
+def clear_escape(inp: RefineInput, agents: AgentKnots, cfg: RefineConfig) -> Escape | None:
+    """The first escape (module docstring) whose footprints overlap no considered, valid
+    agent box at knots 0..K-1 and, if it steers, meet no road boundary; None when none."""
+    batch = _integrate(inp, cfg)
+    t = np.stack([np.cos(batch.heading), np.sin(batch.heading)], axis=-1)
+    clear = ~_agent_hits(batch.xy + cfg.ego_center_ahead_m * t, batch.heading, agents, cfg)
+    first = np.flatnonzero(clear & ~batch.steers)
+    if first.size:
+        return batch.escape(int(first[0]))
+    turn = np.flatnonzero(clear & batch.steers)
+    segments = inp.boundary_segments
+    if turn.size and segments[0].shape[0]:
+        fp = rect_corners(batch.xy[turn] + cfg.ego_center_ahead_m * t[turn], cfg.ego_length_m,
+                          cfg.ego_width_m, batch.heading[turn])  # fmt: skip
+        turn = turn[~_boundary_hits(fp, segments)]
+    return batch.escape(int(turn[0])) if turn.size else None
 
 
 def no_escape(inp: RefineInput, agents: AgentKnots, cfg: RefineConfig) -> bool:
-    """Whether every escape (module docstring) overlaps a considered, valid agent box."""
-    xy, heading = escape_trajectories(inp, cfg)
-    headings = np.full(cfg.num_knots, heading)
-    for path in xy:
-        centre = footprint_centres(path, headings, cfg)
-        knots, _, _ = agent_overlap(centre, headings, agents, cfg, first_knot=0)
-        if knots == 0:
-            return False
-    return True
+    """Whether every escape (module docstring) collides: `clear_escape` finds none."""
+    return clear_escape(inp, agents, cfg) is None

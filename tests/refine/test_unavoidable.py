@@ -1,12 +1,14 @@
 """A collision the refiner could not avoid never reads as a clean "solved" (issue 13, case 17;
-issue 17 item 4: unavoidable ones apart).
+issue 17 item 4: unavoidable ones apart), and the escapes that decide it (`refine.unavoidable`).
 
 Named scenes: a car forecast on top of the ego, standing or riding along with it at the ego's
 5 m/s. The collision rows are soft, so the QP is solved and its answer meets every kinematic
 limit: the plan is accepted (it is the best the limits allow) with the status "collision
-unavoidable" (no brake / hold / accelerate escape clears the box), and `ppad refine` /
-`ppad eval` / `ppad report` count it as such. A stopped car 12 m ahead with no collision rows
-(collision_slots 0) is avoidable (braking clears it): "collision not avoided".
+unavoidable" (no escape clears the box), and `ppad refine` / `ppad eval` / `ppad report` count
+it as such. A stopped car 12 m ahead with no collision rows (collision_slots 0) is avoidable
+(braking clears it): "collision not avoided". A stopped car 18 m ahead at 10 m/s is inside the
+braking distance: only a swerve clears it, on an open road, not in a 4 m wide lane. Every
+escape meets the kinematic limits at its knots.
 """
 
 from __future__ import annotations
@@ -17,12 +19,24 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
 
 from ppad_opt.cli import main
+from ppad_opt.kinematics import check_kinematics, dense_from_states
 from ppad_opt.plans.format import AgentForecasts, read_plans, write_plans
 from refine import RefineConfig, RefineInput, Refiner
+from refine.agents import agent_knots
+from refine.checks import (
+    agent_overlap,
+    boundary_crossing_knots,
+    ego_footprints,
+    footprint_centres,
+)
+from refine.reference import initial_accel
+from refine.unavoidable import Escape, clear_escape, escapes, no_escape
 from tests.planners.tiny_cache import convert_tiny_world
 from tests.refine import scenes
+from tests.refine.test_fuzz import inputs
 
 STATUS = "collision unavoidable"
 
@@ -61,10 +75,11 @@ def test_an_agent_on_the_ego_is_reported_as_a_collision_unavoidable(scene) -> No
 
 
 def test_an_avoidable_collision_left_without_rows_is_not_avoided() -> None:
-    """collision_slots 0: the QP has no collision rows and drives into the stopped car 12 m
-    ahead; braking would have cleared it, so the status is "collision not avoided"."""
+    """collision_slots 0 and no escape pass: the QP has no collision rows and drives into the
+    stopped car 12 m ahead; braking would have cleared it, so the status is "collision not
+    avoided"."""
     inp = scenes.stopped_car_12m_plan_5mps()
-    res = Refiner(RefineConfig(collision_slots=0)).refine(inp)
+    res = Refiner(RefineConfig(collision_slots=0, escape_pass=False)).refine(inp)
     assert res.found and res.violations_after.collision_knots > 0
     assert scenes.overlap_knots(res.xy, res.velocity_mps, inp) > 0
     assert res.status == "collision not avoided"
@@ -128,3 +143,141 @@ def test_refine_eval_and_report_count_a_collision_unavoidable(
     assert "1 colliding with one no plan can escape: collision unavoidable" in summary
     metrics = json.loads((tmp_path / "report" / "eval" / "metrics.json").read_text())["refine"]
     assert metrics["collision_unavoidable"] == 1 and metrics["collision_not_avoided"] == 0
+
+
+# --- the escapes
+
+CFG = RefineConfig()
+ESCAPES = 19  # 3 straight + 4 longitudinal targets x 2 sides x (steer, steer and straighten)
+LANE_CURBS = np.array([[[-2.0, -10.0], [-2.0, 60.0]], [[2.0, -10.0], [2.0, 60.0]]])
+
+
+def stopped_car_18m_open_road_10mps() -> RefineInput:
+    """10 m/s straight at a car standing 18 m ahead (rear at 15.75 m), no road boundaries. A
+    jerk-limited stop takes about 15.15 m (0.48 s ramp to 3.93 m/s^2: 4.69 m, then 9.05^2 /
+    7.86 = 10.42 m), so the footprint front (2.54 m ahead) ends at 17.7 m: braking, holding and
+    accelerating all hit it; swerving left or right (1.9 m of offset) passes it."""
+    return straight_at_car(sample_token="stopped_car_18m_open_road_10mps")
+
+
+def stopped_car_18m_narrow_lane_10mps() -> RefineInput:
+    """The same in a 4 m wide lane: curbs at x = +-2 m, 1.075 m beside the footprint, and
+    1.075 m of offset is not enough to pass the car (1.9 m): no escape."""
+    return straight_at_car(boundaries_xy=LANE_CURBS, sample_token="stopped_car_18m_narrow_lane")
+
+
+def straight_at_car(**fields) -> RefineInput:
+    """10 m/s straight through a car standing 18 m ahead."""
+    return scenes.straight(10.0, **scenes.stopped_agent(0.0, 18.0), **fields)
+
+
+def hits_car(esc: Escape, inp: RefineInput) -> bool:
+    """Independent of `refine.checks`: the footprint overlaps the standing car at a knot."""
+    return scenes.overlap_knots(esc.xy, esc.velocity, inp) > 0
+
+
+def test_a_car_inside_the_braking_distance_is_escaped_by_a_swerve() -> None:
+    inp = stopped_car_18m_open_road_10mps()
+    agents = agent_knots(inp, CFG)
+    all_escapes = escapes(inp, CFG)
+    assert [e.name for e in all_escapes[:3]] == ["brake", "hold", "accelerate"]
+    assert all(hits_car(e, inp) for e in all_escapes[:3])
+    assert 14.7 < all_escapes[0].xy[-1, 1] < 15.6  # the stop of the docstring
+    esc = clear_escape(inp, agents, CFG)
+    assert esc is not None and esc.steers and esc.name == "brake+left", esc
+    assert not hits_car(esc, inp)
+    assert esc.xy[-1, 0] < -1.9  # passed it on the left
+    assert not no_escape(inp, agents, CFG)
+
+
+def test_a_swerve_off_the_road_is_no_escape() -> None:
+    inp = stopped_car_18m_narrow_lane_10mps()
+    agents = agent_knots(inp, CFG)
+    open_inp = stopped_car_18m_open_road_10mps()
+    open_road = clear_escape(open_inp, agent_knots(open_inp, CFG), CFG)
+    assert open_road is not None
+    fp = ego_footprints(open_road.xy, open_road.heading, CFG)
+    assert boundary_crossing_knots(fp, inp.boundary_segments) > 0  # it crosses a curb
+    assert clear_escape(inp, agents, CFG) is None
+    assert no_escape(inp, agents, CFG)
+    for esc in escapes(inp, CFG):  # each escape hits the car, or steers across a curb
+        fp = ego_footprints(esc.xy, esc.heading, CFG)
+        assert hits_car(esc, inp) or boundary_crossing_knots(fp, inp.boundary_segments) > 0
+
+
+@pytest.mark.parametrize(
+    ("scene", "status"),
+    [(stopped_car_18m_open_road_10mps, "collision not avoided"),
+     (stopped_car_18m_narrow_lane_10mps, "collision unavoidable")],
+)  # fmt: skip
+def test_the_refiner_reports_a_swerve_escape(scene, status: str) -> None:
+    """collision_slots 0 and no escape pass: the QP drives into the car; a swerve would have
+    cleared it on the open road (the refiner's failure), not in the narrow lane."""
+    inp = scene()
+    res = Refiner(RefineConfig(collision_slots=0, escape_pass=False)).refine(inp)
+    assert res.found and scenes.overlap_knots(res.xy, res.velocity_mps, inp) > 0
+    assert res.status == status, (res.status, res.pass_statuses)
+
+
+A0_MPS2 = [None, (0.0, 0.0), (-3.0, 0.0), (3.0, 0.0), (0.0, -3.0), (0.0, 2.0), (2.0, -3.0)]
+
+
+@pytest.mark.parametrize("a0", A0_MPS2)
+@pytest.mark.parametrize("speed", [0.0, 0.5, 3.0, 8.0, 15.0])
+def test_every_escape_meets_the_kinematic_limits(speed: float, a0) -> None:
+    """a0: planning frame (ego heading +y: x = -lateral, lateral 3 m/s^2 left is (-3, 0))."""
+    inp = RefineInput(np.zeros((6, 2)), [0.0, speed], a0)
+    all_escapes = escapes(inp, CFG)
+    assert len(all_escapes) == ESCAPES  # none left out
+    assert len({e.name for e in all_escapes}) == ESCAPES
+    for esc in all_escapes:
+        dense = dense_from_states(esc.xy, esc.velocity, esc.accel, CFG.knot_dt_s)
+        report = check_kinematics(dense, CFG.limits)
+        assert not report.any_violation, (esc.name, report.excess)
+        np.testing.assert_array_equal(esc.xy[0], [0.0, 0.0])
+        np.testing.assert_array_equal(esc.velocity[0], inp.ego_velocity_mps)
+        np.testing.assert_allclose(esc.accel[0], initial_accel(inp, CFG), atol=1e-12)
+        np.testing.assert_allclose(esc.heading, scenes.held_heading(esc.velocity), atol=1e-9)
+        speeds = np.hypot(esc.velocity[:, 0], esc.velocity[:, 1])
+        forward = (np.diff(esc.xy, axis=0) * esc.velocity[1:]).sum(-1)
+        assert (forward >= -1e-9).all(), esc.name  # never reverses
+        if esc.name == "brake" and speed <= 8.0:
+            assert speeds[-1] == 0.0
+        if not esc.steers and a0 is not None and a0[0] == 0.0:
+            np.testing.assert_allclose(esc.xy[:, 0], 0.0, atol=1e-9)  # straight ahead
+
+
+@settings(max_examples=60, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.too_slow])  # fmt: skip
+@given(inp=inputs())
+def test_clear_escape_is_the_first_escape_the_checks_clear(inp: RefineInput) -> None:
+    """Random scenes: the batched tests of `clear_escape` agree with `agent_overlap`
+    (knots 0..K-1) and `boundary_crossing_knots` (steering escapes) one escape at a time."""
+    agents = agent_knots(inp, CFG)
+    expected = None
+    for esc in escapes(inp, CFG):
+        centre = footprint_centres(esc.xy, esc.heading, CFG)
+        hit = agent_overlap(centre, esc.heading, agents, CFG, first_knot=0)[0] > 0
+        if esc.steers and not hit:
+            fp = ego_footprints(esc.xy, esc.heading, CFG)
+            hit = boundary_crossing_knots(fp, inp.boundary_segments) > 0
+        if not hit:
+            expected = esc.name
+            break
+    got = clear_escape(inp, agents, CFG)
+    assert (got and got.name) == expected
+
+
+def test_the_escape_pass_clears_a_car_the_rows_left_out() -> None:
+    """collision_slots 0 (no collision rows at all): the SCP passes drive into the stopped car
+    12 m ahead; the pass linearised along the first clear escape (braking) stays within the
+    trust region of it and stops short of the car: "solved", one pass more than without it,
+    checked by the independent SAT at every knot."""
+    inp = scenes.stopped_car_12m_plan_5mps()
+    without = Refiner(RefineConfig(collision_slots=0, escape_pass=False)).refine(inp)
+    res = Refiner(RefineConfig(collision_slots=0)).refine(inp)
+    assert scenes.overlap_knots(without.xy, without.velocity_mps, inp) > 0
+    assert res.found and res.status == "solved", (res.status, res.pass_statuses)
+    assert scenes.overlap_knots(res.xy, res.velocity_mps, inp) == 0
+    assert res.scp_passes == without.scp_passes + 1
+    assert not res.violations_after.kinematics.any_violation
