@@ -266,15 +266,16 @@ class KinematicReport:
 def _value_rows(dense: DenseTrajectory) -> np.ndarray:
     """(7, K) the magnitudes `check_kinematics` compares, in `KINEMATIC_QUANTITIES` order."""
     lon = dense.lon_accel
-    return np.stack([
-        dense.speed,
-        np.maximum(lon, 0.0),
-        np.maximum(-lon, 0.0),
-        np.abs(dense.lat_accel),
-        np.hypot(dense.jerk[:, 0], dense.jerk[:, 1]),
-        np.abs(dense.curvature),
-        np.abs(dense.yaw_rate),
-    ])  # fmt: skip
+    values = np.empty((7, lon.shape[0]))
+    values[0] = dense.speed
+    np.maximum(lon, 0.0, out=values[1])
+    np.negative(lon, out=values[2])
+    np.maximum(values[2], 0.0, out=values[2])
+    np.abs(dense.lat_accel, out=values[3])
+    np.hypot(dense.jerk[:, 0], dense.jerk[:, 1], out=values[4])
+    np.abs(dense.curvature, out=values[5])
+    np.abs(dense.yaw_rate, out=values[6])
+    return values
 
 
 def kinematic_values(dense: DenseTrajectory) -> dict[str, np.ndarray]:
