@@ -83,13 +83,18 @@ def agent_knots(inp: RefineInput, cfg: RefineConfig) -> AgentKnots:
     cy = np.concatenate([y0, yaw], axis=2)
     before, after, weights, frac = _interpolation(cfg.num_knots, cfg.knot_dt_s, cfg.plan_dt_s, t)
     bad = ~(np.isfinite(cx).all(-1) & np.isfinite(cy))  # (A, M, T + 1)
-    cx = np.where(bad[..., None], 0.0, cx)
-    cy = np.where(bad, 0.0, cy)
+    any_bad = bool(bad.any())
+    if any_bad:
+        cx = np.where(bad[..., None], 0.0, cx)
+        cy = np.where(bad, 0.0, cy)
     center = weights @ cx  # (A, M, K, 2)
     lo, hi = cy @ before.T, cy @ after.T  # (A, M, K)
     heading = lo + frac[:, 0] * wrap_angle(hi - lo)
     size = np.abs(inp.agent_size_lw_m)
-    valid = (bad.astype(np.float64) @ (weights > 0).T) == 0
+    if any_bad:
+        valid = (bad.astype(np.float64) @ (weights > 0).T) == 0
+    else:  # every step finite: every knot valid
+        valid = np.ones(heading.shape, dtype=bool)
     valid &= np.isfinite(size).all(-1)[:, None, None]
     if not valid.all():
         center = np.where(valid[..., None], center, 0.0)

@@ -116,8 +116,12 @@ class ProblemLayout:
     def quad_P(self, data: np.ndarray, z: np.ndarray) -> float:
         """z' P_sym z for the upper-triangular CSC data of P (off-diagonals counted twice)."""
         w = data * z[self.P_indices] * z[self.P_cols]
-        off = self.P_indices != self.P_cols
-        return float(w.sum() + w[off].sum())
+        return float(w @ self._P_twice)
+
+    @functools.cached_property
+    def _P_twice(self) -> np.ndarray:
+        """(nnz_P,) 1 on P's diagonal entries, 2 off it (the lower triangle's copies)."""
+        return np.where(self.P_indices != self.P_cols, 2.0, 1.0)
 
     def A_matrix(self, data: np.ndarray) -> sp.csc_matrix:
         """(m, n) CSC of A from its data in the fixed pattern."""

@@ -11,6 +11,7 @@ knots than the learned plan does. An accepted pass carries its independent check
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -68,6 +69,7 @@ class Pass:
     dense: DenseTrajectory
     report: ViolationReport
     fine: tuple[DenseTrajectory, KinematicReport] | None = None
+    max_hard_row_violation: float = 0.0  # [row units] of z's hard rows (`check_pass`)
 
     @property
     def feasible(self) -> bool:
@@ -81,11 +83,15 @@ class Pass:
         """Knots overlapping a predicted agent plus knots crossing a road boundary."""
         return self.report.collision_knots + self.report.boundary_knots
 
+    @functools.cached_property
+    def objective(self) -> float:
+        """0.5 z'Pz + q'z of the pass's answer (without the cost constant)."""
+        return self.problem.objective(self.z)
+
     @property
     def rank(self) -> tuple[int, int, float]:
         """Passes compare by collision knots, then boundary knots, then cost."""
-        return (self.report.collision_knots, self.report.boundary_knots,
-                self.problem.objective(self.z))  # fmt: skip
+        return (self.report.collision_knots, self.report.boundary_knots, self.objective)
 
 
 def check_pass(
@@ -131,4 +137,4 @@ def check_pass(
         dt = cfg.knot_dt_s
         states = sample_between_knots(z[lay.p].T, z[lay.v].T, z[lay.a].T, dt, _FINE_STEP_S)
         fine = (states, check_kinematics(states, cfg.limits))
-    return Pass(prob, status, z, dense, report, fine), None
+    return Pass(prob, status, z, dense, report, fine, worst), None
