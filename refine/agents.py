@@ -39,6 +39,14 @@ class AgentKnots:
     considered: np.ndarray
 
     @functools.cached_property
+    def checked(self) -> np.ndarray:
+        """(A, M, K) bool the boxes the checks look at: valid knots of considered pairs
+        (computed once per sample, read-only)."""
+        mask = self.valid & self.considered[:, :, None]
+        mask.setflags(write=False)
+        return mask
+
+    @functools.cached_property
     def radius(self) -> np.ndarray:
         """(A,) [m] bounding-circle radii (computed once: every pass and check reads them)."""
         return np.hypot(self.half_lw[:, 0], self.half_lw[:, 1])
@@ -132,8 +140,7 @@ def select_slots(
     dx = agents.center[:, :, 1:, 0] - ego_center[1:, 0]
     dy = agents.center[:, :, 1:, 1] - ego_center[1:, 1]
     d = np.sqrt(dx * dx + dy * dy) - (agents.radius[:, None, None] + cfg.ego_half_diagonal_m)
-    d = np.where(agents.valid[:, :, 1:], d, np.inf).min(axis=-1)  # (A, M)
-    d = np.where(agents.considered, d, np.inf)
+    d = np.where(agents.checked[:, :, 1:], d, np.inf).min(axis=-1)  # (A, M), inf unconsidered
     if priority is not None:
         d = np.where(priority & agents.considered, d - _PRIORITY_M, d)
     near = d < cfg.activation_radius_m

@@ -48,12 +48,12 @@ def agent_overlap(
     pairs = np.zeros((a, m), dtype=bool)
     if a == 0:
         return 0, 0.0, pairs
-    mask = agents.valid & agents.considered[:, :, None]
-    mask[:, :, :first_knot] = False
     dx = agents.center[..., 0] - center[:, 0]
     dy = agents.center[..., 1] - center[:, 1]
     reach = agents.radius + cfg.ego_half_diagonal_m  # (A,) bounding circles touch
-    mask &= dx * dx + dy * dy < (reach * reach)[:, None, None]
+    mask = dx * dx + dy * dy < (reach * reach)[:, None, None]
+    mask &= agents.checked
+    mask[:, :, :first_knot] = False
     ai, mi, ki = np.nonzero(mask)
     if ai.size == 0:
         return 0, 0.0, pairs
@@ -77,25 +77,31 @@ def footprint_centres(xy: np.ndarray, heading: np.ndarray, cfg: RefineConfig) ->
 
 def boundary_crossing_knots(footprints: np.ndarray, segments: Segments) -> int:
     """Knots among 1..K-1 where a footprint (K, 4, 2) meets one of the boundary `segments`
-    (separating-axis test on the footprint's two axes and the segment normal)."""
+    (separating-axis test on the footprint's two axes and the segment normal). Only the
+    (knot, segment) pairs whose segment passes within the footprint's circumscribed circle
+    are tested: the others cannot meet."""
     fp = footprints[1:]  # (K-1, 4, 2)
     q0, q1, _ = near_segments(*segments, fp.reshape(-1, 2), 0.0)
     if q0.shape[0] == 0:
         return 0
-    e1 = fp[:, 1] - fp[:, 0]
-    e2 = fp[:, 2] - fp[:, 1]
-    d = q1 - q0
-    nd = np.stack([-d[:, 1], d[:, 0]], axis=-1)
-    axes = [np.broadcast_to(e1[:, None], (fp.shape[0], q0.shape[0], 2))]
-    axes.append(np.broadcast_to(e2[:, None], axes[0].shape))
-    axes.append(np.broadcast_to(nd[None], axes[0].shape))
-    separated = np.zeros(axes[0].shape[:2], dtype=bool)
-    for ax in axes:
-        pb = (fp[:, None, :, :] * ax[:, :, None, :]).sum(-1)  # (K-1, G, 4)
-        s0 = (q0[None] * ax).sum(-1)
-        s1 = (q1[None] * ax).sum(-1)
+    centre = 0.5 * (fp[:, 0] + fp[:, 2])  # (K-1, 2) opposite corners
+    radius = np.hypot(*(fp[:, 0] - centre).T)  # (K-1,)
+    d = q1 - q0  # (G, 2)
+    rel = centre[:, None] - q0[None]  # (K-1, G, 2)
+    tau = np.clip((rel * d).sum(-1) / (d * d).sum(-1), 0.0, 1.0)
+    gap = rel - tau[..., None] * d
+    ki, gi = np.nonzero((gap * gap).sum(-1) <= (radius * radius)[:, None] * (1 + 1e-9) + 1e-12)
+    if ki.size == 0:
+        return 0
+    box, a, b = fp[ki], q0[gi], q1[gi]  # (P, 4, 2), (P, 2), (P, 2)
+    seg = b - a
+    axes = (box[:, 1] - box[:, 0], box[:, 2] - box[:, 1], np.stack([-seg[:, 1], seg[:, 0]], -1))
+    separated = np.zeros(ki.size, dtype=bool)
+    for ax in axes:  # (P, 2) each
+        pb = (box * ax[:, None]).sum(-1)  # (P, 4)
+        s0, s1 = (a * ax).sum(-1), (b * ax).sum(-1)
         separated |= (pb.max(-1) < np.minimum(s0, s1)) | (pb.min(-1) > np.maximum(s0, s1))
-    return int((~separated).any(axis=1).sum())
+    return int(np.unique(ki[~separated]).size)
 
 
 def violation_report(
