@@ -124,7 +124,8 @@ def refine_input(record: SampleRecord, plan: PlanRecord, obstacles: Obstacles) -
 
 REPORT_FIELDS = (
     "sample_token", "found", "status", "fallback_reason", "scp_passes", "iterations",
-    "refine_ms", "build_ms", "solve_ms", "objective", "slack_used_m", "max_hard_row_violation",
+    "rescued_passes", "refine_ms", "build_ms", "solve_ms", "objective", "slack_used_m",
+    "max_hard_row_violation",
     "kinematic_violation_before", "kinematic_violation_after", "collision_knots_before",
     "collision_knots_after", "boundary_knots_before", "boundary_knots_after",
     "fcl_hit_knots_before", "fcl_hit_knots_after", "fcl_swept_intervals_before",
@@ -152,6 +153,7 @@ def _report_row(token: str, r: RefineResult, plan: np.ndarray) -> dict[str, obje
         "fallback_reason": r.fallback_reason or "",
         "scp_passes": r.scp_passes,
         "iterations": r.iterations,
+        "rescued_passes": r.rescued_passes,
         "refine_ms": round(1e3 * r.total_time_s, 4),
         "build_ms": round(1e3 * r.build_time_s, 4),
         "solve_ms": round(1e3 * r.solve_time_s, 4),

@@ -57,6 +57,7 @@ def test_refine_gt_obstacles_writes_plans_and_report(cv_plans, tmp_path, capsys)
     for rec, raw_rec, row in zip(refined, raw, rows, strict=True):
         assert rec.refine_status is not None and rec.ego_plan_refined.shape == (6, 2)
         assert row["sample_token"] == rec.sample_token
+        assert 0 <= int(row["rescued_passes"]) <= int(row["scp_passes"])
         if row["found"] == "1":
             assert float(row["max_hard_row_violation"]) <= 1e-3
             assert rec.refine_status == row["status"]
