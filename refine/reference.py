@@ -103,12 +103,13 @@ def reachable_heading(
         np.cumsum(turn, out=out[1:])
         out[1:] += heading[0]
         return out
-    out = np.empty_like(heading)
-    prev = out[0] = heading[0]
-    for k in range(1, heading.shape[0]):
-        dev = (heading[k] - prev + math.pi) % (2 * math.pi) - math.pi
-        prev = out[k] = prev + min(max(dev, -step[k]), step[k])
-    return out
+    prev = float(heading[0])
+    out = [prev]
+    for h, s in zip(heading[1:].tolist(), step[1:].tolist(), strict=True):  # Python floats
+        dev = (h - prev + math.pi) % (2 * math.pi) - math.pi
+        prev += min(max(dev, -s), s)
+        out.append(prev)
+    return np.array(out)
 
 
 def held_heading(velocity: np.ndarray, fallback: np.ndarray) -> np.ndarray:
