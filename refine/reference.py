@@ -98,11 +98,11 @@ def reachable_heading(
     step = (1.0 - (cfg.row_margin if margin is None else margin)) * rate * cfg.knot_dt_s
     turn = (np.diff(heading) + math.pi) % (2 * math.pi) - math.pi  # (K-1,) wrapped
     if (np.abs(turn) <= step[1:]).all():  # within the rate everywhere: the heading unwrapped
-        out = np.empty_like(heading)
-        out[0] = heading[0]
-        np.cumsum(turn, out=out[1:])
-        out[1:] += heading[0]
-        return out
+        unwrapped = np.empty_like(heading)
+        unwrapped[0] = heading[0]
+        np.cumsum(turn, out=unwrapped[1:])
+        unwrapped[1:] += heading[0]
+        return unwrapped
     prev = float(heading[0])
     out = [prev]
     for h, s in zip(heading[1:].tolist(), step[1:].tolist(), strict=True):  # Python floats
