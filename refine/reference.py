@@ -57,13 +57,12 @@ def initial_accel(inp: RefineInput, cfg: RefineConfig) -> np.ndarray:
     - across it: within the lateral bound at v_0 (`lateral_accel_bound`, and the yaw rate
       times v_0), so a noisy lateral reading is no impossible turn.
     """
-    a0 = np.zeros(2) if inp.ego_accel_mps2 is None else np.array(inp.ego_accel_mps2)
-    v0 = inp.ego_velocity_mps
-    speed = float(np.hypot(v0[0], v0[1]))
-    heading = float(held_heading(v0[None], np.array([np.pi / 2]))[0])
-    t = np.array([np.cos(heading), np.sin(heading)])
-    n = np.array([-t[1], t[0]])
-    lon, lat = float(a0 @ t), float(a0 @ n)
+    ax, ay = (0.0, 0.0) if inp.ego_accel_mps2 is None else inp.ego_accel_mps2.tolist()
+    vx, vy = inp.ego_velocity_mps.tolist()  # scalars: one vector, no array overhead
+    speed = math.hypot(vx, vy)
+    heading = math.atan2(vy, vx) if speed >= MIN_SPEED_FOR_HEADING_MPS else math.pi / 2
+    tx, ty = math.cos(heading), math.sin(heading)  # tangent; left normal (-ty, tx)
+    lon, lat = ax * tx + ay * ty, ay * tx - ax * ty
     scale = 1.0 - cfg.row_margin
     lim = cfg.limits
     jerk = _RELEASE_JERK_SHARE * scale * lim.max_jerk_mps3 * math.cos(math.pi / 8)
@@ -71,12 +70,10 @@ def initial_accel(inp: RefineInput, cfg: RefineConfig) -> np.ndarray:
     lo = max(-scale * lim.max_decel_mps2, -math.sqrt(2.0 * jerk * speed))
     hi = min(scale * lim.max_accel_mps2, math.sqrt(2.0 * jerk * room))
     lon = min(max(lon, lo), hi)
-    b_lat = min(
-        float(lateral_accel_bound(np.array([speed]), cfg)[0]),
-        scale * lim.max_yaw_rate_rps * speed,
-    )
+    b_lat = min(float(lateral_accel_bound(np.array(speed), cfg)),
+                scale * lim.max_yaw_rate_rps * speed)  # fmt: skip
     lat = min(max(lat, -b_lat), b_lat)
-    return lon * t + lat * n
+    return np.array([lon * tx - lat * ty, lon * ty + lat * tx])
 
 
 def reachable_heading(
