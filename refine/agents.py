@@ -139,8 +139,8 @@ def select_slots(
         return slot_agent, slot_mode
     dx = agents.center[:, :, 1:, 0] - ego_center[1:, 0]
     dy = agents.center[:, :, 1:, 1] - ego_center[1:, 1]
-    d = np.sqrt(dx * dx + dy * dy) - (agents.radius[:, None, None] + cfg.ego_half_diagonal_m)
-    d = np.where(agents.checked[:, :, 1:], d, np.inf).min(axis=-1)  # (A, M), inf unconsidered
+    d2 = np.where(agents.checked[:, :, 1:], dx * dx + dy * dy, np.inf).min(axis=-1)  # (A, M)
+    d = np.sqrt(d2) - (agents.radius[:, None] + cfg.ego_half_diagonal_m)  # inf unconsidered
     if priority is not None:
         d = np.where(priority & agents.considered, d - _PRIORITY_M, d)
     near = d < cfg.activation_radius_m

@@ -123,7 +123,10 @@ def check_pass(
             f"osqp status {status!r}: a hard row is violated by {worst:.3g} > "
             f"accept_tolerance {cfg.accept_tolerance:g}"
         )
-    dense = dense_from_states(z[lay.p].T, z[lay.v].T, z[lay.a].T, cfg.knot_dt_s)
+    k = lay.num_knots
+    # `layout_for` orders the states (axis, p / v / a, knot): one copy gives (3, K, 2)
+    xy, vel, acc = z[: 6 * k].reshape(2, 3, k).transpose(1, 2, 0).copy()
+    dense = dense_from_states(xy, vel, acc, cfg.knot_dt_s)
     report = violation_report(dense, agents, inp.boundary_segments, cfg)
     if status == STATUS_SOLVED_INACCURATE and report.collision_knots > (
         plan_knots := before().collision_knots
@@ -135,6 +138,6 @@ def check_pass(
     fine = None
     if report.kinematics is not None and not report.kinematics.any_violation:
         dt = cfg.knot_dt_s
-        states = sample_between_knots(z[lay.p].T, z[lay.v].T, z[lay.a].T, dt, _FINE_STEP_S)
-        fine = (states, check_kinematics(states, cfg.limits))
+        sampled = sample_between_knots(xy, vel, acc, dt, _FINE_STEP_S)
+        fine = (sampled, check_kinematics(sampled, cfg.limits))
     return Pass(prob, status, z, dense, report, fine, worst), None
