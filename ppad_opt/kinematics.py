@@ -37,6 +37,7 @@ __all__ = [
     "dense_from_states",
     "densify",
     "kinematic_values",
+    "unit_tangents",
 ]
 
 MIN_SPEED_FOR_HEADING_MPS = 0.5  # [m/s] below it heading is held and curvature is 0 (brief)
@@ -118,6 +119,14 @@ class DenseTrajectory:
         for name in ("heading", "speed", "lon_accel", "lat_accel", "curvature", "yaw_rate"):
             if getattr(self, name).shape != (k,):
                 raise ValueError(f"DenseTrajectory.{name}: expected ({k},)")
+
+
+def unit_tangents(heading: np.ndarray) -> np.ndarray:
+    """(K, 2) unit tangents (cos, sin) of headings (K,) [rad], written in place of a stack."""
+    t = np.empty((heading.shape[0], 2))
+    np.cos(heading, out=t[:, 0])
+    np.sin(heading, out=t[:, 1])
+    return t
 
 
 def _held_heading(velocity: np.ndarray, speed: np.ndarray) -> np.ndarray:

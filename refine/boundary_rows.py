@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ppad_opt.kinematics import unit_tangents
 from refine.config import RefineConfig
 from refine.layout import SOFT_ROW_SCALE, ProblemLayout
 
@@ -103,7 +104,7 @@ def fill_boundary_rows(
     l[rows], u[rows] = -np.inf, np.inf
     active = np.zeros((2, k), dtype=bool)
     if tangent is None:
-        tangent = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
+        tangent = unit_tangents(heading)
     tx, ty = tangent[:, 0], tangent[:, 1]  # (K,) tangent; left normal (-ty, tx)
     c = xy_lin + cfg.ego_center_ahead_m * tangent
     reach = cfg.boundary_activation_m + cfg.boundary_margin_m + cfg.ego_half_diagonal_m

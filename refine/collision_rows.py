@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ppad_opt.kinematics import unit_tangents
 from refine.agents import AgentKnots
 from refine.config import RefineConfig
 from refine.layout import SOFT_ROW_SCALE, ProblemLayout
@@ -120,7 +121,7 @@ def fill_collision_rows(
         return active
     c_all, yaw_all, half_all, valid_all = slot_boxes(agents, slot_agent, slot_mode)
     if tangent is None:
-        tangent = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
+        tangent = unit_tangents(heading)
     ct, st = tangent[:, 0], tangent[:, 1]  # (K,)
     centre = xy_lin + cfg.ego_center_ahead_m * tangent  # (K, 2)
     gap = np.hypot(centre[:, 0] - c_all[..., 0], centre[:, 1] - c_all[..., 1])

@@ -34,7 +34,7 @@ import math
 
 import numpy as np
 
-from ppad_opt.kinematics import DenseTrajectory
+from ppad_opt.kinematics import DenseTrajectory, unit_tangents
 from refine.config import RefineConfig
 from refine.layout import JERK_DIRECTIONS, ProblemLayout
 
@@ -108,14 +108,6 @@ def limit_ratios(dense: DenseTrajectory, cfg: RefineConfig) -> tuple[np.ndarray,
     return r_lat, r_lon
 
 
-def _tangent(heading: np.ndarray) -> np.ndarray:
-    """(K, 2) unit tangents (cos, sin) of headings (K,) [rad]."""
-    t = np.empty((heading.shape[0], 2))
-    np.cos(heading, out=t[:, 0])
-    np.sin(heading, out=t[:, 1])
-    return t
-
-
 def constant_kinematic_entries(coo: np.ndarray, layout: ProblemLayout, dt: float) -> None:
     """Write the sample-independent jerk-row coefficients into `coo` (A data, COO order): the
     rows read d_i . (a_{k+1} - a_k), in acceleration units (the jerk times dt, so a row's
@@ -152,7 +144,7 @@ def fill_kinematic_rows(
     bounds; tangent: optional (K, 2) (cos, sin) of heading (computed once per pass).
     """
     lim = cfg.limits
-    t = _tangent(heading)[1:] if tangent is None else tangent[1:]  # (K-1, 2)
+    t = (unit_tangents(heading) if tangent is None else tangent)[1:]  # (K-1, 2)
     n = np.empty_like(t)
     n[:, 0], n[:, 1] = -t[:, 1], t[:, 0]
     margin = cfg.row_margin if margin is None else margin

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from ppad_opt.kinematics import DenseTrajectory
+from ppad_opt.kinematics import DenseTrajectory, unit_tangents
 from refine.agents import AgentKnots, agent_knots, select_slots
 from refine.boundary_rows import fill_boundary_rows
 from refine.collision_rows import fill_collision_rows
@@ -276,9 +276,7 @@ def relinearise(prep: PreparedSample, linearisation: Linearisation | None = None
     coo, l, u = coo0.copy(), l0.copy(), u0.copy()  # noqa: E741
     l[layout.rows["initial"]] = u[layout.rows["initial"]] = prep.init
     scales = {"lat_scale": linearisation.lat_scale, "lon_scale": linearisation.lon_scale}
-    tangent = np.empty((heading.shape[0], 2))  # the heading's trigonometry, once per pass
-    np.cos(heading, out=tangent[:, 0])
-    np.sin(heading, out=tangent[:, 1])
+    tangent = unit_tangents(heading)  # the heading's trigonometry, once per pass
     fill_kinematic_rows(coo, l, u, layout, heading, speed, cfg, cone, margin=margin,
                         tangent=tangent, **scales)  # fmt: skip
     if linearisation.trust_region:
