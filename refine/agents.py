@@ -4,13 +4,17 @@ Planning frame (x right, y forward) [m], headings [rad] CCW from +x, knots k = 0
 knot_dt_s. Forecast steps are at t = plan_dt_s, 2 plan_dt_s, ...; t = 0 is the agent's current
 pose (given, or extrapolated back linearly from the first two steps). Boxes are interpolated
 linearly in time (yaw along the shorter arc); NaN anywhere in a box's inputs makes it invalid.
+The interpolation (`agent_knots`) and the slot ranking (`select_slots`) loop over agents,
+modes and knots in numba.
 """
 
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from refine.config import RefineConfig
@@ -52,68 +56,180 @@ class AgentKnots:
         return np.hypot(self.half_lw[:, 0], self.half_lw[:, 1])
 
 
-@functools.lru_cache(maxsize=16)
-def _interpolation(
-    num_knots: int, knot_dt: float, plan_dt: float, steps: int
-) -> tuple[np.ndarray, ...]:
-    """(K, T + 1) one-hot gathers of the forecast step before / after each knot, the
-    interpolation weights W = (1 - frac) before + frac after, and the (K, 1) fractions."""
-    tk = np.arange(num_knots) * knot_dt / plan_dt  # knot time in plan steps
-    i0 = np.minimum(np.floor(tk + 1e-9).astype(np.int64), steps - 1)
-    frac = (tk - i0)[:, None]
-    before = np.zeros((num_knots, steps + 1))
-    before[np.arange(num_knots), i0] = 1.0
-    after = np.zeros((num_knots, steps + 1))
-    after[np.arange(num_knots), i0 + 1] = 1.0
-    weights = (1.0 - frac) * before + frac * after
-    out = (before, after, weights, frac)
-    for arr in out:
-        arr.setflags(write=False)
-    return out
+@numba.njit(cache=True)
+def _knot_kernel(
+    xy: np.ndarray,
+    yaw: np.ndarray,
+    size: np.ndarray,
+    scores: np.ndarray,
+    current_xy: np.ndarray | None,
+    current_yaw: np.ndarray | None,
+    params: tuple[int, float, float, float, int],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """center (A, M, K, 2) [m], yaw (A, M, K) [rad], half_lw (A, 2) [m], valid (A, M, K),
+    considered (A, M) of `agent_knots`.
+
+    xy (A, M, T, 2) [m], yaw (A, M, T) [rad]: the forecast steps; size (A, 2) [m] length,
+    width; scores (A, M) [-]; current_xy (A, 2) [m] / current_yaw (A,) [rad] or None;
+    params: knots K, knot dt [s], plan dt [s], score threshold [-], max modes.
+    """
+    k_num, knot_dt, plan_dt, threshold, max_modes = params
+    a, m, t = yaw.shape
+    center = np.zeros((a, m, k_num, 2))
+    heading = np.zeros((a, m, k_num))
+    valid = np.zeros((a, m, k_num), np.bool_)
+    half = np.zeros((a, 2))
+    cx = np.empty((t + 1, 2))  # one pair's steps at t = 0, dt, ..., T dt; bad ones 0
+    cy = np.empty(t + 1)
+    bad = np.empty(t + 1, np.bool_)
+    turn = np.empty(t)  # wrap_angle(cy[s + 1] - cy[s]) [rad]
+    before = np.empty(k_num, np.int64)  # the step before each knot, and the fraction past it
+    frac = np.empty(k_num)
+    for k in range(k_num):
+        tk = k * knot_dt / plan_dt  # knot time in plan steps
+        before[k] = min(int(np.floor(tk + 1e-9)), t - 1)
+        frac[k] = tk - before[k]
+    for i in range(a):
+        size_ok = np.isfinite(size[i, 0]) and np.isfinite(size[i, 1])
+        for d in range(2):
+            if np.isfinite(size[i, d]):
+                half[i, d] = 0.5 * abs(size[i, d])
+        for j in range(m):
+            for s in range(t + 1):
+                if s > 0:
+                    x, y, h = xy[i, j, s - 1, 0], xy[i, j, s - 1, 1], yaw[i, j, s - 1]
+                else:
+                    if current_xy is not None:
+                        x, y = current_xy[i, 0], current_xy[i, 1]
+                    elif t >= 2:
+                        x = 2.0 * xy[i, j, 0, 0] - xy[i, j, 1, 0]
+                        y = 2.0 * xy[i, j, 0, 1] - xy[i, j, 1, 1]
+                    else:
+                        x, y = xy[i, j, 0, 0], xy[i, j, 0, 1]
+                    h = yaw[i, j, 0] if current_yaw is None else current_yaw[i]
+                bad[s] = not (np.isfinite(x) and np.isfinite(y) and np.isfinite(h))
+                if bad[s]:
+                    x = y = h = 0.0
+                cx[s, 0], cx[s, 1], cy[s] = x, y, h
+            for s in range(t):
+                turn[s] = (cy[s + 1] - cy[s] + np.pi) % (2 * np.pi) - np.pi
+            for k in range(k_num):
+                s0, f = before[k], frac[k]  # weights 1 - f on step s0, f on s0 + 1
+                if not size_ok or (bad[s0] and 1.0 - f > 0) or (bad[s0 + 1] and f > 0):
+                    continue
+                valid[i, j, k] = True
+                for d in range(2):
+                    center[i, j, k, d] = (1.0 - f) * cx[s0, d] + f * cx[s0 + 1, d]
+                heading[i, j, k] = cy[s0] + f * turn[s0]
+    considered = np.zeros((a, m), np.bool_)
+    for i in range(a):
+        for j in range(m):
+            sj = scores[i, j] if np.isfinite(scores[i, j]) else -np.inf
+            rank = 0  # position in a stable best-first order (ties: lower mode first)
+            if m > max_modes:
+                for q in range(m):
+                    sq = scores[i, q] if np.isfinite(scores[i, q]) else -np.inf
+                    if sq > sj or (sq == sj and q < j):
+                        rank += 1
+            considered[i, j] = sj >= threshold and rank < max_modes
+    return center, heading, half, valid, considered
 
 
 def agent_knots(inp: RefineInput, cfg: RefineConfig) -> AgentKnots:
     """Interpolate the forecasts of `inp` to the cfg knots (module docstring). A knot is
     valid when the steps it is interpolated from (weight > 0) and the box size are finite."""
-    xy, yaw = inp.agent_xy, inp.agent_yaw_rad  # (A, M, T, 2), (A, M, T)
-    a, m, t = yaw.shape
-    if inp.agent_current_xy is not None:
-        c0 = np.broadcast_to(inp.agent_current_xy[:, None, None, :], (a, m, 1, 2))
-    elif t >= 2:
-        c0 = 2.0 * xy[:, :, :1] - xy[:, :, 1:2]
-    else:
-        c0 = xy[:, :, :1]
-    if inp.agent_current_yaw_rad is not None:
-        y0 = np.broadcast_to(inp.agent_current_yaw_rad[:, None, None], (a, m, 1))
-    else:
-        y0 = yaw[:, :, :1]
-    cx = np.concatenate([c0, xy], axis=2)  # (A, M, T + 1, 2) at t = 0, dt, ..., T dt
-    cy = np.concatenate([y0, yaw], axis=2)
-    before, after, weights, frac = _interpolation(cfg.num_knots, cfg.knot_dt_s, cfg.plan_dt_s, t)
-    bad = ~(np.isfinite(cx).all(-1) & np.isfinite(cy))  # (A, M, T + 1)
-    any_bad = bool(bad.any())
-    if any_bad:
-        cx = np.where(bad[..., None], 0.0, cx)
-        cy = np.where(bad, 0.0, cy)
-    center = weights @ cx  # (A, M, K, 2)
-    lo, hi = cy @ before.T, cy @ after.T  # (A, M, K)
-    heading = lo + frac[:, 0] * wrap_angle(hi - lo)
-    size = np.abs(inp.agent_size_lw_m)
-    if any_bad:
-        valid = (bad.astype(np.float64) @ (weights > 0).T) == 0
-    else:  # every step finite: every knot valid
-        valid = np.ones(heading.shape, dtype=bool)
-    valid &= np.isfinite(size).all(-1)[:, None, None]
-    if not valid.all():
-        center = np.where(valid[..., None], center, 0.0)
-        heading = np.where(valid, heading, 0.0)
-    half = np.where(np.isfinite(size), 0.5 * size, 0.0)
-    scores = np.where(np.isfinite(inp.agent_scores), inp.agent_scores, -np.inf)
-    considered = scores >= cfg.agent_score_threshold
-    if m > cfg.max_modes:  # keep the max_modes best-scored modes of each agent
-        rank = np.argsort(np.argsort(-scores, axis=1, kind="stable"), axis=1, kind="stable")
-        considered &= rank < cfg.max_modes
-    return AgentKnots(center, heading, half, valid, considered)
+    params = (
+        cfg.num_knots,
+        cfg.knot_dt_s,
+        cfg.plan_dt_s,
+        cfg.agent_score_threshold,
+        cfg.max_modes,
+    )
+    return AgentKnots(
+        *_knot_kernel(
+            inp.agent_xy,
+            inp.agent_yaw_rad,
+            inp.agent_size_lw_m,
+            inp.agent_scores,
+            inp.agent_current_xy,
+            inp.agent_current_yaw_rad,
+            params,
+        )
+    )
+
+
+@numba.njit(cache=True)
+def _nearest(d: np.ndarray, count: int) -> np.ndarray:
+    """The flat indices of the (up to) `count` smallest finite entries of d (n,), nearest
+    first, the first index on ties (the order of a stable argsort)."""
+    taken = np.zeros(d.shape[0], np.bool_)
+    out = np.empty(min(count, d.shape[0]), np.int64)
+    n = 0
+    while n < out.shape[0]:
+        pick, low = -1, np.inf
+        for i in range(d.shape[0]):
+            if not taken[i] and d[i] < low:
+                pick, low = i, d[i]
+        if pick < 0:
+            break
+        taken[pick] = True
+        out[n] = pick
+        n += 1
+    return out[:n]
+
+
+@numba.njit(cache=True)
+def _slot_kernel(
+    center: np.ndarray,
+    checked: np.ndarray,
+    considered: np.ndarray,
+    radius: np.ndarray,
+    ego_center: np.ndarray,
+    priority: np.ndarray,
+    use_priority: bool,
+    params: tuple[float, float, int, int],
+) -> tuple[np.ndarray, np.ndarray]:
+    """(S,) agent and (S,) mode of the slots, -1 when empty (`select_slots`).
+
+    center (A, M, K, 2) [m], checked (A, M, K) bool, considered (A, M) bool, radius (A,) [m]:
+    the agent boxes; ego_center (K, 2) [m]; priority (A, M) bool, read when use_priority;
+    params: ego half diagonal [m], activation radius [m], max_agents, slots S.
+    """
+    half_diag, activation, max_agents, s = params
+    slot_agent = np.full(s, -1, np.int64)
+    slot_mode = np.full(s, -1, np.int64)
+    a, m, k = checked.shape
+    if a == 0 or s == 0:
+        return slot_agent, slot_mode
+    d = np.empty((a, m))  # clearance [m], priority pairs first; inf: not near
+    agent_clear = np.full(a, np.inf)
+    for i in range(a):
+        for j in range(m):
+            d2 = np.inf
+            for t in range(1, k):
+                if checked[i, j, t]:
+                    dx = center[i, j, t, 0] - ego_center[t, 0]
+                    dy = center[i, j, t, 1] - ego_center[t, 1]
+                    d2k = dx * dx + dy * dy
+                    if math.isnan(d2k):  # NaN propagates (as np.min)
+                        d2 = np.nan
+                        break
+                    d2 = min(d2, d2k)
+            d[i, j] = math.sqrt(d2) - (radius[i] + half_diag)
+            if use_priority and priority[i, j] and considered[i, j]:
+                d[i, j] -= _PRIORITY_M
+            if not d[i, j] < activation:
+                d[i, j] = np.inf
+            agent_clear[i] = min(agent_clear[i], d[i, j])
+    keep = np.zeros(a, np.bool_)
+    keep[_nearest(agent_clear, max_agents)] = True
+    for i in range(a):
+        if not keep[i]:
+            d[i, :] = np.inf
+    flat = _nearest(d.reshape(-1), s)
+    slot_agent[: flat.shape[0]] = flat // m
+    slot_mode[: flat.shape[0]] = flat % m
+    return slot_agent, slot_mode
 
 
 def select_slots(
@@ -129,29 +245,21 @@ def select_slots(
     cfg.activation_radius_m count, at most cfg.max_agents of them (nearest first), then the
     nearest pairs fill the slots. priority: optional (A, M) bool pairs ranked before all
     others (those the previous answer overlaps: a pair left out of the slots is never
-    avoided). Returns (S,) agent and (S,) mode indices.
+    avoided). Returns (S,) agent and (S,) mode indices (the ranking runs in numba).
     """
-    s = cfg.collision_slots
-    slot_agent = np.full(s, -1, dtype=np.int64)
-    slot_mode = np.full(s, -1, dtype=np.int64)
-    a = agents.center.shape[0]
-    if a == 0 or s == 0:
-        return slot_agent, slot_mode
-    dx = agents.center[:, :, 1:, 0] - ego_center[1:, 0]
-    dy = agents.center[:, :, 1:, 1] - ego_center[1:, 1]
-    d2 = np.where(agents.checked[:, :, 1:], dx * dx + dy * dy, np.inf).min(axis=-1)  # (A, M)
-    d = np.sqrt(d2) - (agents.radius[:, None] + cfg.ego_half_diagonal_m)  # inf unconsidered
-    if priority is not None:
-        d = np.where(priority & agents.considered, d - _PRIORITY_M, d)
-    near = d < cfg.activation_radius_m
-    agent_clear = np.where(near, d, np.inf).min(axis=1)  # (A,)
-    order = np.argsort(agent_clear, kind="stable")[: cfg.max_agents]
-    keep = np.zeros(a, dtype=bool)
-    keep[order[agent_clear[order] < np.inf]] = True
-    d = np.where(near & keep[:, None], d, np.inf)
-    flat = np.argsort(d, axis=None, kind="stable")[:s]
-    flat = flat[d.reshape(-1)[flat] < np.inf]
-    ai, mi = np.unravel_index(flat, d.shape)
-    slot_agent[: ai.shape[0]] = ai
-    slot_mode[: mi.shape[0]] = mi
-    return slot_agent, slot_mode
+    params = (
+        cfg.ego_half_diagonal_m,
+        cfg.activation_radius_m,
+        cfg.max_agents,
+        cfg.collision_slots,
+    )
+    return _slot_kernel(
+        agents.center,
+        agents.checked,
+        agents.considered,
+        agents.radius,
+        ego_center,
+        agents.considered if priority is None else priority,
+        priority is not None,
+        params,
+    )

@@ -20,6 +20,7 @@ corner, where two segments meet, is held on both); a row is active when sep <
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from ppad_opt.kinematics import unit_tangents
@@ -31,7 +32,6 @@ __all__ = [
     "boundary_segments",
     "fill_boundary_rows",
     "near_segments",
-    "segment_crossings",
 ]
 
 Segments = tuple[np.ndarray, np.ndarray, np.ndarray]  # start (G, 2), end (G, 2), polyline (G,)
@@ -61,24 +61,6 @@ def near_segments(
     return q0[keep], q1[keep], poly[keep]
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-
-
-def segment_crossings(path: np.ndarray, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
-    """(K-1, G) bool: path segment path[j] -> path[j+1] (path (K, 2)) crosses segment
-    [q0, q1] (G, 2): q0 and q1 strictly on opposite sides of the path segment's line, and the
-    path's ends on opposite sides of the boundary's line, half-open (an end exactly on it
-    counts with the side it leaves to, so a path through a point on the line crosses once)."""
-    a0, a1 = path[:-1, None], path[1:, None]
-    da, db = a1 - a0, (q1 - q0)[None]
-    o1 = _cross(da, q0[None] - a0)
-    o2 = _cross(da, q1[None] - a0)
-    o3 = _cross(db, a0 - q0[None])
-    o4 = _cross(db, a1 - q0[None])
-    return (o1 * o2 < 0) & ((o3 > 0) != (o4 > 0))
-
-
 def fill_boundary_rows(
     coo: np.ndarray,
     l: np.ndarray,  # noqa: E741
@@ -96,65 +78,108 @@ def fill_boundary_rows(
     xy_lin: (K, 2) [m]; heading: (K,) [rad] (linearisation); tangent: optional (K, 2)
     (cos, sin) of heading (computed once per pass).
     """
-    k = layout.num_knots
+    k, r_rows = layout.num_knots, layout.boundary_rows
     rows = layout.rows["boundary"]
-    block = layout.A_block(coo, "boundary").reshape(2, layout.boundary_rows, k - 1, 3)
-    sc = SOFT_ROW_SCALE
-    block[..., 0], block[..., 1], block[..., 2] = sc, 0.0, sc
-    l[rows], u[rows] = -np.inf, np.inf
-    active = np.zeros((2, k), dtype=bool)
+    block = layout.A_block(coo, "boundary").reshape(2, r_rows, k - 1, 3)
     if tangent is None:
         tangent = unit_tangents(heading)
-    tx, ty = tangent[:, 0], tangent[:, 1]  # (K,) tangent; left normal (-ty, tx)
-    c = xy_lin + cfg.ego_center_ahead_m * tangent
-    reach = cfg.boundary_activation_m + cfg.boundary_margin_m + cfg.ego_half_diagonal_m
-    q0, q1, poly = near_segments(*segments, c, reach)
-    if q0.shape[0] == 0:
-        return active
-    dx, dy = q1[:, 0] - q0[:, 0], q1[:, 1] - q0[:, 1]  # (G,)
-    dd = dx * dx + dy * dy
-    rx, ry = c[:, 0:1] - q0[None, :, 0], c[:, 1:2] - q0[None, :, 1]  # (K, G) c_k - q0
-    tau = np.clip((rx * dx + ry * dy) / dd, 0.0, 1.0)
-    qx, qy = q0[:, 0] + tau * dx, q0[:, 1] + tau * dy  # (K, G) closest points
-    ex, ey = c[:, 0:1] - qx, c[:, 1:2] - qy  # (K, G) closest point -> c_k
-    dist = np.sqrt(ex * ex + ey * ey)
-    inv = 1.0 / np.sqrt(dd)
-    ndx, ndy = -dy * inv, dx * inv  # (G,) unit segment normal
-    away = -np.sign(ndx * ex + ndy * ey)  # normal pointing from c_k to the line
-    away = np.where(away == 0, 1.0, away)
-    flip = dist < 1e-6
-    # a path step c_j -> c_j+1 crossing a segment passes within its length of c_j: only
-    # then can a polyline have been crossed an odd number of times
-    step = np.hypot(c[1:, 0] - c[:-1, 0], c[1:, 1] - c[:-1, 1])  # (K-1,)
-    if (dist[:-1] <= step[:, None] + 1e-9).any():
-        cross = segment_crossings(c, q0, q1)  # (K-1, G)
-        onehot = (poly[:, None] == np.arange(int(poly.max()) + 1)[None]).astype(np.int64)
-        per_poly = np.cumsum(cross.astype(np.int64) @ onehot, axis=0) % 2 == 1  # (K-1, B)
-        flip[1:] |= per_poly[:, poly]  # (K, G): c_k is across the polyline from c_0
-    safe = np.maximum(dist, 1e-9)
-    gx = np.where(flip, away * ndx, ex / safe)
-    gy = np.where(flip, away * ndy, ey / safe)
-    gt = gx * tx[:, None] + gy * ty[:, None]
-    gn = -gx * ty[:, None] + gy * tx[:, None]
-    r = 0.5 * cfg.ego_length_m * np.abs(gt) + 0.5 * cfg.ego_width_m * np.abs(gn)
-    gq = gx * qx + gy * qy
-    sep = gx * c[:, 0:1] + gy * c[:, 1:2] - gq - r - cfg.boundary_margin_m
-    bound = gq + r + cfg.boundary_margin_m - cfg.ego_center_ahead_m * gt
-    left = (qx - c[:, 0:1]) * -ty[:, None] + (qy - c[:, 1:2]) * tx[:, None] > 0  # (K, G)
-    r_rows = layout.boundary_rows
-    per_side = np.stack([np.where(left, sep, np.inf), np.where(left, np.inf, sep)])  # (2, K, G)
-    if per_side.shape[2] < r_rows:  # fewer segments than rows: pad with inactive ones
-        pad = np.full((2, k, r_rows - per_side.shape[2]), np.inf)
-        per_side = np.concatenate([per_side, pad], axis=2)
-        gx, gy, bound = (np.pad(x, ((0, 0), (0, pad.shape[2]))) for x in (gx, gy, bound))
-    j = np.argsort(per_side, axis=2, kind="stable")[:, :, :r_rows]  # (2, K, R) least separated
-    side, knot = np.arange(2)[:, None, None], np.arange(k)[None, :, None]
-    on = per_side[side, knot, j] < cfg.boundary_activation_m
-    on[:, 0] = False  # knot 0 is pinned
-    active[:] = on.any(axis=2)
-    on_t = on[:, 1:].transpose(0, 2, 1)  # (2, R, K-1): the rows' (side, row, knot) order
-    pick = lambda x: x[knot, j][:, 1:].transpose(0, 2, 1)  # noqa: E731 (2, R, K-1)
-    block[..., 0] = np.where(on_t, sc * pick(gx), sc)
-    block[..., 1] = np.where(on_t, sc * pick(gy), 0.0)
-    l[rows] = np.where(on_t, sc * pick(bound), -np.inf).reshape(-1)
+    q0, q1, poly = segments
+    active = np.zeros((2, k), dtype=bool)
+    _boundary_rows(
+        np.ascontiguousarray(xy_lin + cfg.ego_center_ahead_m * tangent),
+        np.ascontiguousarray(tangent),
+        q0,
+        q1,
+        poly,
+        int(poly.max()) + 1 if poly.size else 0,
+        0.5 * cfg.ego_length_m,
+        0.5 * cfg.ego_width_m,
+        cfg.boundary_margin_m,
+        cfg.ego_center_ahead_m,
+        cfg.boundary_activation_m,
+        cfg.boundary_activation_m + cfg.boundary_margin_m + cfg.ego_half_diagonal_m,
+        SOFT_ROW_SCALE,
+        block,
+        l[rows].reshape(2, r_rows, k - 1),  # a view: rows is a slice
+        active,
+    )
+    u[rows] = np.inf
     return active
+
+
+@numba.njit(cache=True)
+def _boundary_rows(
+    c, tangent, q0, q1, poly, num_poly, hl, hw, margin, ahead, activation, reach, sc,
+    block, low, active,
+):  # fmt: skip
+    """The boundary rows (module docstring) in one loop over knots and segments.
+
+    c: (K, 2) [m] linearised footprint centres; tangent: (K, 2); q0, q1: (G, 2) [m]
+    segments of polylines poly (G,) < num_poly; hl, hw: footprint half length / width [m];
+    reach: [m] a segment farther from every centre (bounding boxes) gets no row; sc: the
+    soft rows' scale. Writes block (2, R, K-1, 3) (the rows' A entries: g_x, g_y, slack),
+    low (2, R, K-1) (their lower bounds) and active (2, K); per side the R least separated
+    segments in index order among ties (a stable sort), a row on when sep < activation.
+    """
+    k, g, r_rows = c.shape[0], q0.shape[0], block.shape[1]
+    block[..., 0], block[..., 1], block[..., 2] = sc, 0.0, sc
+    low[:] = -np.inf
+    lo_x, hi_x = c[:, 0].min() - reach, c[:, 0].max() + reach
+    lo_y, hi_y = c[:, 1].min() - reach, c[:, 1].max() + reach
+    near = np.empty(g, dtype=np.int64)
+    n = 0
+    for j in range(g):  # the segments whose bounding box meets the path's, grown by reach
+        x_in = max(q0[j, 0], q1[j, 0]) >= lo_x and min(q0[j, 0], q1[j, 0]) <= hi_x
+        if x_in and max(q0[j, 1], q1[j, 1]) >= lo_y and min(q0[j, 1], q1[j, 1]) <= hi_y:
+            near[n] = j
+            n += 1
+    odd = np.zeros(max(num_poly, 1), dtype=np.bool_)  # c_k is across the polyline from c_0
+    best = np.empty((2, r_rows, 4))  # per side: sep, g_x, g_y, bound of the least separated
+    for kk in range(1, k):
+        ax, ay = c[kk - 1, 0], c[kk - 1, 1]
+        dax, day = c[kk, 0] - ax, c[kk, 1] - ay
+        for i in range(n):  # crossings of the path step c_kk-1 -> c_kk (`segment_crossings`)
+            j = near[i]
+            dbx, dby = q1[j, 0] - q0[j, 0], q1[j, 1] - q0[j, 1]
+            o1 = dax * (q0[j, 1] - ay) - day * (q0[j, 0] - ax)
+            o2 = dax * (q1[j, 1] - ay) - day * (q1[j, 0] - ax)
+            o3 = dbx * (ay - q0[j, 1]) - dby * (ax - q0[j, 0])
+            o4 = dbx * (c[kk, 1] - q0[j, 1]) - dby * (c[kk, 0] - q0[j, 0])
+            if o1 * o2 < 0 and (o3 > 0) != (o4 > 0):
+                odd[poly[j]] = not odd[poly[j]]
+        best[..., 0] = np.inf
+        cx, cy, tx, ty = c[kk, 0], c[kk, 1], tangent[kk, 0], tangent[kk, 1]
+        for i in range(n):
+            j = near[i]
+            dx, dy = q1[j, 0] - q0[j, 0], q1[j, 1] - q0[j, 1]
+            dd = dx * dx + dy * dy
+            tau = min(max(((cx - q0[j, 0]) * dx + (cy - q0[j, 1]) * dy) / dd, 0.0), 1.0)
+            qx, qy = q0[j, 0] + tau * dx, q0[j, 1] + tau * dy  # the closest point
+            ex, ey = cx - qx, cy - qy
+            dist = np.sqrt(ex * ex + ey * ey)
+            if dist < 1e-6 or odd[poly[j]]:  # the unit normal pointing from c_k to the line
+                inv = 1.0 / np.sqrt(dd)
+                away = -1.0 if -dy * inv * ex + dx * inv * ey > 0 else 1.0
+                gx, gy = -away * dy * inv, away * dx * inv
+            else:
+                gx, gy = ex / max(dist, 1e-9), ey / max(dist, 1e-9)
+            gt = gx * tx + gy * ty
+            r = hl * abs(gt) + hw * abs(-gx * ty + gy * tx)
+            gq = gx * qx + gy * qy
+            sep = gx * cx + gy * cy - gq - r - margin
+            side = 0 if (qx - cx) * -ty + (qy - cy) * tx > 0 else 1  # 0: left of the heading
+            pos = r_rows
+            for ri in range(r_rows - 1, -1, -1):
+                if sep < best[side, ri, 0]:
+                    pos = ri
+            if pos < r_rows:
+                best[side, pos + 1 :] = best[side, pos:-1].copy()
+                best[side, pos, 0], best[side, pos, 1], best[side, pos, 2] = sep, gx, gy
+                best[side, pos, 3] = gq + r + margin - ahead * gt
+        for side in range(2):
+            for ri in range(r_rows):
+                if best[side, ri, 0] < activation:
+                    active[side, kk] = True
+                    block[side, ri, kk - 1, 0] = sc * best[side, ri, 1]
+                    block[side, ri, kk - 1, 1] = sc * best[side, ri, 2]
+                    low[side, ri, kk - 1] = sc * best[side, ri, 3]

@@ -5,16 +5,25 @@ never look at OSQP's residuals. Planning frame (x right, y forward) [m]; K knots
 knot_dt_s; the ego footprint (cfg.ego_length_m x cfg.ego_width_m) is centred
 cfg.ego_center_ahead_m ahead of the LiDAR position along the trajectory heading (its velocity
 direction, held below 0.5 m/s, +y before the first moving knot, as `ppad_opt.kinematics`).
+
+The agent and boundary tests are separating-axis tests behind bounding-circle and
+bounding-box prefilters; their loops over knots, agents, modes and segments run in numba
+kernels, which `refine.unavoidable` also runs batched over its escapes. NaN propagates through
+the bounds as in numpy's minimum / maximum: a NaN box or segment meets nothing, and a NaN
+footprint voids the bounding-box prefilter it is part of.
 """
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
 
-from ppad_opt.boxes import rect_corners, sat_overlap_centred
+from ppad_opt.boxes import rect_corners
 from ppad_opt.kinematics import DenseTrajectory, check_kinematics
 from refine.agents import AgentKnots
-from refine.boundary_rows import Segments, near_segments
+from refine.boundary_rows import Segments
 from refine.config import RefineConfig
 from refine.result import ViolationReport
 
@@ -25,6 +34,201 @@ __all__ = [
     "footprint_centres",
     "violation_report",
 ]
+
+
+@numba.njit(cache=True)
+def _minimum(a: float, b: float) -> float:
+    """np.minimum of two floats: NaN if either is."""
+    return a if a < b or a != a else b
+
+
+@numba.njit(cache=True)
+def _maximum(a: float, b: float) -> float:
+    """np.maximum of two floats: NaN if either is."""
+    return a if a > b or a != a else b
+
+
+@numba.njit(cache=True)
+def _sat_depth(
+    dx: float, dy: float, ca: float, sa: float, hla: float, hwa: float, cb: float, sb: float,
+    hlb: float, hwb: float,
+) -> float:  # fmt: skip
+    """SAT margin [m] of rectangles a and b, `ppad_opt.boxes.sat_overlap_centred`: centre
+    offset b - a (dx, dy) [m], cos / sin of the yaws, half lengths / widths [m]; > 0 (the
+    penetration depth) iff they overlap."""
+    cd = abs(ca * cb + sa * sb)  # |cos(yaw_b - yaw_a)|
+    sd = abs(sa * cb - ca * sb)  # |sin(yaw_b - yaw_a)|
+    margin = math.inf
+    for nx, ny, ra, rb in (
+        (ca, sa, hla, hlb * cd + hwb * sd),  # a's length axis
+        (-sa, ca, hwa, hlb * sd + hwb * cd),  # a's width axis
+        (cb, sb, hla * cd + hwa * sd, hlb),  # b's length axis
+        (-sb, cb, hla * sd + hwa * cd, hwb),  # b's width axis
+    ):
+        ov = _minimum(ra + rb - abs(nx * dx + ny * dy), 2.0 * _minimum(ra, rb))
+        margin = _minimum(margin, ov)
+    return margin
+
+
+@numba.njit(cache=True)
+def _overlaps(
+    centre: np.ndarray,
+    heading: np.ndarray,
+    a_centre: np.ndarray,
+    a_yaw: np.ndarray,
+    a_half: np.ndarray,
+    a_radius: np.ndarray,
+    checked: np.ndarray,
+    ego: tuple[float, float, float],
+    first_knot: int,
+    knots: np.ndarray,
+    depth: np.ndarray,
+    pairs: np.ndarray,
+) -> None:
+    """Agent overlap of E footprints (`agent_overlap`) at knots first_knot..K-1.
+
+    centre (E, K, 2) [m], heading (E, K) [rad]: the footprints; a_centre (A, M, K, 2) [m],
+    a_yaw (A, M, K) [rad], a_half (A, 2) [m] half length / width, a_radius (A,) [m], checked
+    (A, M, K) bool: the agent boxes; ego: footprint half length, half width, bounding radius
+    [m]. A box is SAT-tested where its bounding circle touches a footprint's, after a test
+    against the knot's bounding box of all E centres. Writes (E,) knots overlapped, (E,) the
+    largest depth there [m] and (A, M) the pairs overlapped into zeroed knots, depth, pairs.
+    """
+    hl, hw, ego_radius = ego
+    n_e, n_k = heading.shape
+    lo, hi = np.full((n_k, 2), math.inf), np.full((n_k, 2), -math.inf)
+    for k in range(n_k):
+        for e in range(n_e):
+            for i in range(2):
+                lo[k, i] = _minimum(lo[k, i], centre[e, k, i])
+                hi[k, i] = _maximum(hi[k, i], centre[e, k, i])
+    hit = np.zeros((n_e, n_k), np.bool_)
+    for a in range(checked.shape[0]):
+        reach = a_radius[a] + ego_radius
+        reach2 = reach * reach
+        for m in range(checked.shape[1]):
+            for k in range(first_knot, n_k):
+                if not checked[a, m, k]:
+                    continue
+                px, py = a_centre[a, m, k, 0], a_centre[a, m, k, 1]
+                ox = _maximum(lo[k, 0] - px, 0.0) + _maximum(px - hi[k, 0], 0.0)
+                oy = _maximum(lo[k, 1] - py, 0.0) + _maximum(py - hi[k, 1], 0.0)
+                if not ox * ox + oy * oy < reach2:
+                    continue
+                for e in range(n_e):
+                    dx, dy = px - centre[e, k, 0], py - centre[e, k, 1]
+                    if not dx * dx + dy * dy < reach2:
+                        continue
+                    ca, sa = math.cos(heading[e, k]), math.sin(heading[e, k])
+                    cb, sb = math.cos(a_yaw[a, m, k]), math.sin(a_yaw[a, m, k])
+                    d = _sat_depth(dx, dy, ca, sa, hl, hw, cb, sb, a_half[a, 0], a_half[a, 1])
+                    if d > 0:
+                        knots[e] += not hit[e, k]
+                        hit[e, k] = pairs[a, m] = True
+                        depth[e] = max(depth[e], d)
+
+
+def _overlap_batch(
+    centre: np.ndarray, heading: np.ndarray, agents: AgentKnots, cfg: RefineConfig, first_knot: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`_overlaps` of footprints with centres (E, K, 2) [m] and headings (E, K) [rad] against
+    `agents`, at knots first_knot..K-1 (as a slice's start): (E,) knots, (E,) depth [m],
+    (A, M) pairs."""
+    e, k = heading.shape
+    knots, depth = np.zeros(e, np.int64), np.zeros(e)
+    pairs = np.zeros(agents.valid.shape[:2], dtype=bool)
+    ego = (0.5 * cfg.ego_length_m, 0.5 * cfg.ego_width_m, cfg.ego_half_diagonal_m)
+    _overlaps(centre, heading, agents.center, agents.yaw, agents.half_lw, agents.radius,
+              agents.checked, ego, len(range(k)[:first_knot]), knots, depth, pairs)  # fmt: skip
+    return knots, depth, pairs
+
+
+@numba.njit(cache=True)
+def _meets(box: np.ndarray, ax: float, ay: float, bx: float, by: float) -> bool:
+    """Whether the rectangle box (4, 2) [m] (corners in order) meets the segment (ax, ay) ->
+    (bx, by) [m]: no separating axis among its two edges and the segment normal (touching
+    meets)."""
+    for ux, uy in (
+        (box[1, 0] - box[0, 0], box[1, 1] - box[0, 1]),
+        (box[2, 0] - box[1, 0], box[2, 1] - box[1, 1]),
+        (ay - by, bx - ax),  # the segment normal
+    ):
+        p_lo, p_hi = math.inf, -math.inf
+        for j in range(4):
+            p = box[j, 0] * ux + box[j, 1] * uy
+            p_lo, p_hi = _minimum(p_lo, p), _maximum(p_hi, p)
+        s0, s1 = ax * ux + ay * uy, bx * ux + by * uy
+        if p_hi < _minimum(s0, s1) or p_lo > _maximum(s0, s1):
+            return False
+    return True
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _crossings(fp: np.ndarray, q0: np.ndarray, q1: np.ndarray) -> int:
+    """`boundary_crossing_knots` of footprints fp (K, 4, 2) [m] and segments q0 -> q1 (G, 2)
+    [m]. The segments tested are those whose bounding box meets that of the footprints at
+    knots 1..K-1 (`refine.boundary_rows.near_segments`, reach 0), then at each knot those
+    within its circumscribed circle (1e-9 relative and 1e-12 m^2 of slack)."""
+    n_k, n_g = fp.shape[0], q0.shape[0]
+    lo, hi = np.full(2, math.inf), np.full(2, -math.inf)
+    for k in range(1, n_k):
+        for j in range(4):
+            for i in range(2):
+                lo[i], hi[i] = _minimum(lo[i], fp[k, j, i]), _maximum(hi[i], fp[k, j, i])
+    near = np.empty(n_g, np.int64)
+    n = 0
+    for g in range(n_g):
+        x_in = _maximum(q0[g, 0], q1[g, 0]) >= lo[0] and _minimum(q0[g, 0], q1[g, 0]) <= hi[0]
+        y_in = _maximum(q0[g, 1], q1[g, 1]) >= lo[1] and _minimum(q0[g, 1], q1[g, 1]) <= hi[1]
+        if x_in and y_in:
+            near[n] = g
+            n += 1
+    count = 0
+    for k in range(1, n_k):
+        cx, cy = 0.5 * (fp[k, 0, 0] + fp[k, 2, 0]), 0.5 * (fp[k, 0, 1] + fp[k, 2, 1])
+        radius = math.hypot(fp[k, 0, 0] - cx, fp[k, 0, 1] - cy)
+        reach2 = radius * radius * (1 + 1e-9) + 1e-12
+        for i in range(n):
+            g = near[i]
+            dx, dy = q1[g, 0] - q0[g, 0], q1[g, 1] - q0[g, 1]
+            rx, ry = cx - q0[g, 0], cy - q0[g, 1]
+            tau = (rx * dx + ry * dy) / (dx * dx + dy * dy)
+            tau = _minimum(_maximum(tau, 0.0), 1.0)  # np.clip: NaN (a zero segment) kept
+            gx, gy = rx - tau * dx, ry - tau * dy
+            if not gx * gx + gy * gy <= reach2:
+                continue
+            if _meets(fp[k], q0[g, 0], q0[g, 1], q1[g, 0], q1[g, 1]):
+                count += 1
+                break
+    return count
+
+
+@numba.njit(cache=True)
+def _escape_crossings(fp: np.ndarray, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
+    """(E,) bool: a footprint of fp (E, K, 4, 2) [m] at a knot 1..K-1 meets a segment q0 ->
+    q1 (G, 2) [m] (`_meets`), tested where their bounding boxes meet (`refine.unavoidable`)."""
+    n_e, n_k, n_g = fp.shape[0], fp.shape[1], q0.shape[0]
+    s_lo, s_hi = np.empty((n_g, 2)), np.empty((n_g, 2))
+    for g in range(n_g):
+        for i in range(2):
+            s_lo[g, i], s_hi[g, i] = _minimum(q0[g, i], q1[g, i]), _maximum(q0[g, i], q1[g, i])
+    hit = np.zeros(n_e, np.bool_)
+    lo, hi = np.empty(2), np.empty(2)
+    for e in range(n_e):
+        for k in range(1, n_k):
+            box = fp[e, k]
+            for i in range(2):
+                lo[i] = _minimum(_minimum(box[0, i], box[1, i]), _minimum(box[2, i], box[3, i]))
+                hi[i] = _maximum(_maximum(box[0, i], box[1, i]), _maximum(box[2, i], box[3, i]))
+            for g in range(n_g):
+                x_in = lo[0] <= s_hi[g, 0] and hi[0] >= s_lo[g, 0]
+                y_in = lo[1] <= s_hi[g, 1] and hi[1] >= s_lo[g, 1]
+                if x_in and y_in and _meets(box, q0[g, 0], q0[g, 1], q1[g, 0], q1[g, 1]):
+                    hit[e] = True
+                    break
+            if hit[e]:
+                break
+    return hit
 
 
 def ego_footprints(xy: np.ndarray, heading: np.ndarray, cfg: RefineConfig) -> np.ndarray:
@@ -43,30 +247,9 @@ def agent_overlap(
     """(knots among first_knot..K-1 where the ego footprint (centres (K, 2) [m], headings
     (K,) [rad]) overlaps a considered, valid agent box, the largest SAT penetration depth [m]
     there (0 when none), (A, M) bool the (agent, mode) pairs overlapped). Only pairs whose
-    bounding circles touch are tested (`ppad_opt.boxes.sat_overlap_centred`)."""
-    a, m = agents.valid.shape[:2]
-    pairs = np.zeros((a, m), dtype=bool)
-    if a == 0:
-        return 0, 0.0, pairs
-    dx = agents.center[..., 0] - center[:, 0]
-    dy = agents.center[..., 1] - center[:, 1]
-    reach = agents.radius + cfg.ego_half_diagonal_m  # (A,) bounding circles touch
-    mask = dx * dx + dy * dy < (reach * reach)[:, None, None]
-    mask &= agents.checked
-    mask[:, :, :first_knot] = False
-    ai, mi, ki = np.nonzero(mask)
-    if ai.size == 0:
-        return 0, 0.0, pairs
-    half_ego = np.array([0.5 * cfg.ego_length_m, 0.5 * cfg.ego_width_m])
-    depth = sat_overlap_centred(
-        center[ki], heading[ki], half_ego, agents.center[ai, mi, ki], agents.yaw[ai, mi, ki],
-        agents.half_lw[ai],
-    )  # fmt: skip
-    hit = depth > 0
-    if not hit.any():
-        return 0, 0.0, pairs
-    pairs[ai[hit], mi[hit]] = True
-    return int(np.unique(ki[hit]).size), float(depth[hit].max()), pairs
+    bounding circles touch are tested (`_sat_depth`, as `ppad_opt.boxes.sat_overlap_centred`)."""
+    knots, depth, pairs = _overlap_batch(center[None], heading[None], agents, cfg, first_knot)
+    return int(knots[0]), float(depth[0]), pairs
 
 
 def footprint_centres(xy: np.ndarray, heading: np.ndarray, cfg: RefineConfig) -> np.ndarray:
@@ -80,28 +263,7 @@ def boundary_crossing_knots(footprints: np.ndarray, segments: Segments) -> int:
     (separating-axis test on the footprint's two axes and the segment normal). Only the
     (knot, segment) pairs whose segment passes within the footprint's circumscribed circle
     are tested: the others cannot meet."""
-    fp = footprints[1:]  # (K-1, 4, 2)
-    q0, q1, _ = near_segments(*segments, fp.reshape(-1, 2), 0.0)
-    if q0.shape[0] == 0:
-        return 0
-    centre = 0.5 * (fp[:, 0] + fp[:, 2])  # (K-1, 2) opposite corners
-    radius = np.hypot(*(fp[:, 0] - centre).T)  # (K-1,)
-    d = q1 - q0  # (G, 2)
-    rel = centre[:, None] - q0[None]  # (K-1, G, 2)
-    tau = np.clip((rel * d).sum(-1) / (d * d).sum(-1), 0.0, 1.0)
-    gap = rel - tau[..., None] * d
-    ki, gi = np.nonzero((gap * gap).sum(-1) <= (radius * radius)[:, None] * (1 + 1e-9) + 1e-12)
-    if ki.size == 0:
-        return 0
-    box, a, b = fp[ki], q0[gi], q1[gi]  # (P, 4, 2), (P, 2), (P, 2)
-    seg = b - a
-    axes = (box[:, 1] - box[:, 0], box[:, 2] - box[:, 1], np.stack([-seg[:, 1], seg[:, 0]], -1))
-    separated = np.zeros(ki.size, dtype=bool)
-    for ax in axes:  # (P, 2) each
-        pb = (box * ax[:, None]).sum(-1)  # (P, 4)
-        s0, s1 = (a * ax).sum(-1), (b * ax).sum(-1)
-        separated |= (pb.max(-1) < np.minimum(s0, s1)) | (pb.min(-1) > np.maximum(s0, s1))
-    return int(np.unique(ki[~separated]).size)
+    return int(_crossings(footprints, segments[0], segments[1]))
 
 
 def violation_report(

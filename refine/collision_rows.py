@@ -26,10 +26,14 @@ overlapping from the start (on top of the ego) gets the face of least total pene
 
 Rows are active where the box exists and its bounding circle comes within
 `activation_radius_m` of the ego's; inactive rows keep their entries and get l = -inf.
+The loops over slots, knots and faces run in one numba kernel (`_collision_kernel`).
 """
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
 
 from ppad_opt.kinematics import unit_tangents
@@ -37,59 +41,171 @@ from refine.agents import AgentKnots
 from refine.config import RefineConfig
 from refine.layout import SOFT_ROW_SCALE, ProblemLayout
 
-__all__ = ["fill_collision_rows", "slot_boxes"]
+__all__ = ["fill_collision_rows"]
 
 _FACE_U = np.array([1.0, -1.0, 0.0, 0.0])  # faces +u, -u, +w, -w on u
 _FACE_W = np.array([0.0, 0.0, 1.0, -1.0])  # ... and on w
 
 
-def slot_boxes(
-    agents: AgentKnots, slot_agent: np.ndarray, slot_mode: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Per slot: centre (S, K, 2) [m], yaw (S, K) [rad], half l/w (S, 2) [m], valid (S, K)."""
-    used = slot_agent >= 0
-    ai, mi = np.where(used, slot_agent, 0), np.where(used, slot_mode, 0)
-    if agents.center.shape[0] == 0:
-        k = agents.center.shape[2]
-        s = slot_agent.shape[0]
-        return np.zeros((s, k, 2)), np.zeros((s, k)), np.zeros((s, 2)), np.zeros((s, k), bool)
-    valid = agents.valid[ai, mi] & used[:, None]
-    return agents.center[ai, mi], agents.yaw[ai, mi], agents.half_lw[ai], valid
+@numba.njit(cache=True)
+def _argmax4(v: np.ndarray) -> int:
+    """Index of the largest of v (4,), the first one on ties or NaN (as `np.argmax`)."""
+    best, top = 0, v[0]
+    if math.isnan(top):
+        return 0
+    for f in range(1, 4):
+        if not v[f] <= top:
+            best, top = f, v[f]
+            if math.isnan(top):
+                break
+    return best
 
 
+@numba.njit(cache=True)
+def _argmin4(v: np.ndarray) -> int:
+    """Index of the smallest of v (4,), the first one on ties or NaN (as `np.argmin`)."""
+    best, low = 0, v[0]
+    if math.isnan(low):
+        return 0
+    for f in range(1, 4):
+        if not v[f] >= low:
+            best, low = f, v[f]
+            if math.isnan(low):
+                break
+    return best
+
+
+@numba.njit(cache=True)
 def _overlap_faces(
-    sep: np.ndarray, best: np.ndarray, valid: np.ndarray, overlap: np.ndarray, cfg: RefineConfig
-) -> np.ndarray:
-    """(S', K) the face (0..3) of every knot: the best one, except on the overlapping knots
-    of a slot, which all get one face, and the knots a yielding slot is already past
-    (module docstring).
+    sep: np.ndarray,
+    best: np.ndarray,
+    valid: np.ndarray,
+    overlap: np.ndarray,
+    swerve_max: float,
+    face: np.ndarray,
+) -> None:
+    """Write face (K,) int, the face (0..3) of every knot of one slot: the best one, except
+    on the overlapping knots, which all get one face, and the knots a yielding slot is
+    already past (module docstring).
 
-    sep: (S', K, 4) [m] separations; best: (S', K) best face; valid / overlap: (S', K) bool.
+    sep: (K, 4) [m] separations; best: (K,) best face; valid / overlap: (K,) bool;
+    swerve_max [m].
     """
-    face = best.copy()
-    hit = overlap[:, 1:].any(axis=1)  # (S',) slots overlapping at some knot >= 1
-    if not hit.any():
-        return face
-    sep, best, valid, overlap = sep[hit], best[hit], valid[hit], overlap[hit]
-    k = overlap.shape[1]
-    knot = np.arange(k)
-    pen = np.where(overlap[..., None], -sep, 0.0)  # (H, K, 4) penetration where overlapping
-    total, worst = pen.sum(axis=1), pen.max(axis=1)  # (H, 4)
-    first = np.argmax(overlap[:, 1:], axis=1) + 1  # (H,) first overlapping knot >= 1
-    clear = valid & ~overlap & (knot < first[:, None])  # separated knots before it
-    entered = clear.any(axis=1)  # else overlapping from the start (an agent on the ego)
-    last = k - 1 - np.argmax(clear[:, ::-1], axis=1)  # the last separated knot before
-    entry = np.where(entered, best[np.arange(best.shape[0]), last], -1)
-    faces = np.arange(4)
-    barred = (faces == (entry ^ 1)[:, None]) | (
-        (worst > cfg.swerve_max_m) & (faces != entry[:, None])
-    )  # never through the agent; another side only within swerve_max_m
-    chosen = np.argmin(np.where(barred & entered[:, None], np.inf, total), axis=1)  # (H,)
-    sub = np.where(overlap, chosen[:, None], best)
-    yielding = entered & (chosen == entry)  # the later knots stay on the entry side too
-    through = yielding[:, None] & (knot >= first[:, None]) & valid & (best == (entry ^ 1)[:, None])
-    face[hit] = np.where(through, entry[:, None], sub)
-    return face
+    k = best.shape[0]
+    face[:] = best
+    first = -1  # the first overlapping knot >= 1
+    for j in range(1, k):
+        if overlap[j]:
+            first = j
+            break
+    if first < 0:
+        return
+    total, worst = np.zeros(4), np.zeros(4)  # penetration over the overlapping knots
+    for j in range(k):
+        for f in range(4):
+            pen = -sep[j, f] if overlap[j] else 0.0
+            total[f] += pen
+            worst[f] = max(worst[f], pen)
+    last = -1  # the last separated knot before `first`; -1: overlapping from the start
+    for j in range(first):
+        if valid[j] and not overlap[j]:
+            last = j
+    entry = best[last] if last >= 0 else -1
+    if last >= 0:
+        for f in range(4):  # never through the agent; another side only within swerve_max
+            if f == entry ^ 1 or (worst[f] > swerve_max and f != entry):
+                total[f] = np.inf
+    chosen = _argmin4(total)
+    yielding = last >= 0 and chosen == entry  # the later knots stay on the entry side too
+    for j in range(k):
+        if overlap[j]:
+            face[j] = chosen
+        if yielding and j >= first and valid[j] and best[j] == entry ^ 1:
+            face[j] = entry
+
+
+@numba.njit(cache=True)
+def _collision_kernel(
+    center: np.ndarray,
+    yaw: np.ndarray,
+    half_lw: np.ndarray,
+    valid: np.ndarray,
+    slot_agent: np.ndarray,
+    slot_mode: np.ndarray,
+    xy: np.ndarray,
+    tangent: np.ndarray,
+    params: tuple[float, float, float, float, float, float, float],
+    block: np.ndarray,
+    low: np.ndarray,
+    up: np.ndarray,
+    active: np.ndarray,
+) -> None:
+    """Fill the collision rows of S slots at K knots (module docstring).
+
+    center (A, M, K, 2) [m], yaw (A, M, K) [rad], half_lw (A, 2) [m], valid (A, M, K) bool:
+    the agent boxes; slot_agent / slot_mode (S,) int (-1: empty); xy (K, 2) [m] and tangent
+    (K, 2) the linearisation; params: ahead, ego half diagonal, activation radius, ego half
+    length / width, margin, swerve_max [m]. Writes block (S (K-1), 3) the row entries,
+    low / up (S (K-1),) the bounds and active (S, K) bool (all False on entry).
+    """
+    ahead, half_diag, radius, hl, hw, margin, swerve = params
+    sc = SOFT_ROW_SCALE
+    s, k = active.shape
+    block[:, 0], block[:, 1], block[:, 2] = sc, 0.0, sc
+    low[:], up[:] = -np.inf, np.inf
+    if center.shape[0] == 0:
+        return
+    sep = np.empty((k, 4))
+    best = np.empty(k, np.int64)
+    face = np.empty(k, np.int64)
+    over = np.zeros(k, np.bool_)
+    ca, sa = np.empty(k), np.empty(k)
+    for i in range(s):
+        a, m = slot_agent[i], slot_mode[i]
+        if a < 0:
+            continue
+        box, box_yaw, ok = center[a, m], yaw[a, m], valid[a, m]
+        el, ew = half_lw[a, 0], half_lw[a, 1]
+        reach = math.hypot(el, ew) + half_diag
+        used = False
+        for j in range(1, k):  # knot 0 is pinned
+            gap = math.hypot(
+                xy[j, 0] + ahead * tangent[j, 0] - box[j, 0],
+                xy[j, 1] + ahead * tangent[j, 1] - box[j, 1],
+            )
+            active[i, j] = ok[j] and gap - reach < radius
+            used |= active[i, j]
+        if not used:
+            continue
+        # faces 0..3 = +u, -u, +w, -w with u = (cos yaw, sin yaw), w = (-sin yaw, cos yaw);
+        # with d = yaw - heading, h . t = (cos d, -cos d, -sin d, sin d), h . n = (sin d,
+        # -sin d, cos d, -cos d); with U = u . (p_lin - c) + ahead cos d and W = w . (p_lin -
+        # c) - ahead sin d the separations are (U, -U, W, -W) - (e_l + r_u + m, ..., e_w +
+        # r_w + m)
+        for j in range(k):
+            ct, st = tangent[j, 0], tangent[j, 1]
+            ca[j], sa[j] = math.cos(box_yaw[j]), math.sin(box_yaw[j])
+            cd, sd = ca[j] * ct + sa[j] * st, sa[j] * ct - ca[j] * st
+            acd, asd = abs(cd), abs(sd)
+            rx, ry = xy[j, 0] - box[j, 0], xy[j, 1] - box[j, 1]
+            along = ca[j] * rx + sa[j] * ry + ahead * cd
+            across = ca[j] * ry - sa[j] * rx - ahead * sd
+            reach_u = el + margin + hl * acd + hw * asd
+            reach_w = ew + margin + hl * asd + hw * acd
+            sep[j, 0], sep[j, 1] = along - reach_u, -along - reach_u
+            sep[j, 2], sep[j, 3] = across - reach_w, -across - reach_w
+            best[j] = _argmax4(sep[j])
+            over[j] = ok[j] and sep[j, best[j]] < 0
+        _overlap_faces(sep, best, ok, over, swerve, face)
+        for j in range(1, k):
+            if not active[i, j]:
+                continue
+            f = face[j]
+            hx = _FACE_U[f] * ca[j] - _FACE_W[f] * sa[j]  # the chosen face's normal
+            hy = _FACE_U[f] * sa[j] + _FACE_W[f] * ca[j]
+            row = i * (k - 1) + j - 1
+            block[row, 0], block[row, 1] = sc * hx, sc * hy
+            low[row] = sc * (hx * xy[j, 0] + hy * xy[j, 1] - sep[j, f])  # h . p_lin - sep
 
 
 def fill_collision_rows(
@@ -110,55 +226,32 @@ def fill_collision_rows(
     xy_lin: (K, 2) [m] linearisation positions; heading: (K,) [rad] linearisation heading;
     tangent: optional (K, 2) (cos, sin) of heading (computed once per pass).
     """
-    s, k = layout.num_slots, layout.num_knots
     rows = layout.rows["collision"]
-    block = layout.A_block(coo, "collision").reshape(s, k - 1, 3)
-    active = np.zeros((s, k), dtype=bool)
-    sc = SOFT_ROW_SCALE
-    block[..., 0], block[..., 1], block[..., 2] = sc, 0.0, sc
-    l[rows], u[rows] = -np.inf, np.inf
-    if s == 0 or not (slot_agent >= 0).any():
-        return active
-    c_all, yaw_all, half_all, valid_all = slot_boxes(agents, slot_agent, slot_mode)
+    active = np.zeros((layout.num_slots, layout.num_knots), dtype=bool)
     if tangent is None:
         tangent = unit_tangents(heading)
-    ct, st = tangent[:, 0], tangent[:, 1]  # (K,)
-    centre = xy_lin + cfg.ego_center_ahead_m * tangent  # (K, 2)
-    gap = np.hypot(centre[:, 0] - c_all[..., 0], centre[:, 1] - c_all[..., 1])
-    reach = np.hypot(half_all[:, :1], half_all[:, 1:]) + cfg.ego_half_diagonal_m  # (S, 1)
-    active = valid_all & (gap - reach < cfg.activation_radius_m)
-    active[:, 0] = False  # knot 0 is pinned
-    used = np.nonzero(active.any(axis=1))[0]  # only slots with an active row get faces
-    if used.size == 0:
-        return active
-    c, yaw, half, valid = c_all[used], yaw_all[used], half_all[used], valid_all[used]
-    # faces 0..3 = +u, -u, +w, -w with u = (cos yaw, sin yaw), w = (-sin yaw, cos yaw); with
-    # d = yaw - heading, h . t = (cos d, -cos d, -sin d, sin d), h . n = (sin d, -sin d, cos d,
-    # -cos d); with U = u . (p_lin - c) + ahead cos d and W = w . (p_lin - c) - ahead sin d the
-    # separations are (U, -U, W, -W) - (e_l + r_u + m, e_l + r_u + m, e_w + r_w + m, ...)
-    ca, sa = np.cos(yaw), np.sin(yaw)  # (S', K)
-    cd, sd = ca * ct + sa * st, sa * ct - ca * st
-    acd, asd = np.abs(cd), np.abs(sd)
-    hl, hw = 0.5 * cfg.ego_length_m, 0.5 * cfg.ego_width_m
-    m, ahead = cfg.collision_margin_m, cfg.ego_center_ahead_m
-    rx, ry = xy_lin[:, 0] - c[..., 0], xy_lin[:, 1] - c[..., 1]
-    along = ca * rx + sa * ry + ahead * cd
-    across = ca * ry - sa * rx - ahead * sd
-    reach_u = half[:, :1] + m + hl * acd + hw * asd
-    reach_w = half[:, 1:] + m + hl * asd + hw * acd
-    sep = np.stack([along - reach_u, -along - reach_u, across - reach_w, -across - reach_w], -1)
-    best = sep.argmax(-1)  # (S', K, 4) -> (S', K)
-    slot_i, knot_i = np.arange(used.size)[:, None], np.arange(k)[None, :]
-    overlap = valid & (sep[slot_i, knot_i, best] < 0)
-    face = _overlap_faces(sep, best, valid, overlap, cfg)
-    along_sign, across_sign = _FACE_U[face], _FACE_W[face]  # the chosen face's normal:
-    hx = along_sign * ca - across_sign * sa  # (S', K)
-    hy = along_sign * sa + across_sign * ca
-    b = hx * xy_lin[:, 0] + hy * xy_lin[:, 1] - sep[slot_i, knot_i, face]  # h . p_lin - sep
-    on = active[used, 1:]
-    block[used, :, 0] = np.where(on, sc * hx[:, 1:], sc)
-    block[used, :, 1] = np.where(on, sc * hy[:, 1:], 0.0)
-    low = np.full((s, k - 1), -np.inf)
-    low[used] = np.where(on, sc * b[:, 1:], -np.inf)
-    l[rows] = low.reshape(-1)
+    params = (
+        cfg.ego_center_ahead_m,
+        cfg.ego_half_diagonal_m,
+        cfg.activation_radius_m,
+        0.5 * cfg.ego_length_m,
+        0.5 * cfg.ego_width_m,
+        cfg.collision_margin_m,
+        cfg.swerve_max_m,
+    )
+    _collision_kernel(
+        agents.center,
+        agents.yaw,
+        agents.half_lw,
+        agents.valid,
+        slot_agent,
+        slot_mode,
+        xy_lin,
+        tangent,
+        params,
+        layout.A_block(coo, "collision"),
+        l[rows],
+        u[rows],
+        active,
+    )
     return active

@@ -86,8 +86,10 @@ class RefineConfig:
     scp_speed_factor: float = 0.7  # [-] passes >= 2 bound lateral rows at this fraction of
     # min(previous answer's, learned plan's) speed: curvature = a_lat / v^2 if it brakes further
     trust_region_m: float = 2.0  # [m] |p_k - p_lin_k| per axis on passes after the first
-    escape_pass: bool = True  # an answer that still overlaps an agent gets one more pass,
-    # linearised along the first collision-free escape of the ego (`refine/unavoidable.py`)
+    escape_passes: int = 3  # [-] an answer that still overlaps an agent gets up to this many
+    # more passes from the first collision-free escape of the ego (`refine/unavoidable.py`;
+    # the brake when none is clear and no pass met the limits), each around the previous
+    # answer while that breaks a limit; 0: none
 
     # --- backend
     backend: str = "osqp"  # "osqp" (persistent OSQP, the fast path) | "qpsolvers" | "nlp"
@@ -168,6 +170,7 @@ class RefineConfig:
             ("max_agents", 0),
             ("max_modes", 1),
             ("collision_slots", 0),
+            ("escape_passes", 0),
             ("boundary_rows_per_side", 1),
             ("max_iter", 1),
             ("osqp_adaptive_rho_interval", 1),

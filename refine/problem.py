@@ -58,7 +58,8 @@ class Linearisation:
     (`kinematic_rows.tightened_scales`); heading_cone: the heading-cone rows (off for a retry
     of a pass the cone made infeasible); priority: optional (A, M)
     bool, the (agent, mode) pairs the previous answer overlaps: they get collision slots
-    first.
+    first; own_speed: the lateral rows are bounded at the linearisation's own speed even with
+    the trust region on (an escape, whose speeds already meet the limits: `unavoidable`).
     """
 
     xy: np.ndarray
@@ -68,6 +69,7 @@ class Linearisation:
     lon_scale: np.ndarray | None = None
     heading_cone: bool = True
     priority: np.ndarray | None = None
+    own_speed: bool = False
 
 
 @dataclass(frozen=True)
@@ -266,8 +268,8 @@ def relinearise(prep: PreparedSample, linearisation: Linearisation | None = None
     margin = cfg.row_margin if linearisation.trust_region else cfg.first_pass_row_margin
     heading = reachable_heading(raw, np.maximum(speed_lin, prep.min_speed), cfg, margin)
     speed = speed_lin
-    if linearisation.trust_region:  # an SCP pass: the next answer may brake further, so
-        # its lateral rows are bounded at a lower speed
+    if linearisation.trust_region and not linearisation.own_speed:  # an SCP pass: the next
+        # answer may brake further, so its lateral rows are bounded at a lower speed
         speed = cfg.scp_speed_factor * np.minimum(speed_lin, ref.speed)
     heading, cone_k = stopping_tail(heading, speed_lin, cfg, prep.start_heading)
     cone = cone_k if linearisation.heading_cone else None

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from ppad_opt.kinematics import MIN_SPEED_FOR_HEADING_MPS, DenseTrajectory, densify
@@ -85,28 +86,52 @@ def reachable_heading(
     velocity direction a car at that speed can reach within the rows. A noisy slow plan
     whose first waypoint lies behind the ego would otherwise point the no-reversing row
     backwards, and a slow one that turns sharply would ask a velocity with no lateral
-    acceleration to follow a rotating cone (both infeasible)."""
+    acceleration to follow a rotating cone (both infeasible). Within the rate everywhere the
+    heading comes back unwrapped (heading[0] plus the wrapped turns)."""
     lim = cfg.limits
-    rate = np.minimum.reduce([
-        np.full(speed.shape, lim.max_yaw_rate_rps),
-        lim.max_curvature_per_m * speed,
-        lim.max_lat_accel_mps2 / np.maximum(speed, 1e-6),
-    ])  # fmt: skip
-    step = (1.0 - (cfg.row_margin if margin is None else margin)) * rate * cfg.knot_dt_s
-    turn = (np.diff(heading) + math.pi) % (2 * math.pi) - math.pi  # (K-1,) wrapped
-    if (np.abs(turn) <= step[1:]).all():  # within the rate everywhere: the heading unwrapped
-        unwrapped = np.empty_like(heading)
-        unwrapped[0] = heading[0]
-        np.cumsum(turn, out=unwrapped[1:])
-        unwrapped[1:] += heading[0]
-        return unwrapped
-    prev = float(heading[0])
-    out = [prev]
-    for h, s in zip(heading[1:].tolist(), step[1:].tolist(), strict=True):  # Python floats
-        dev = (h - prev + math.pi) % (2 * math.pi) - math.pi
-        prev += min(max(dev, -s), s)
-        out.append(prev)
-    return np.array(out)
+    share = 1.0 - (cfg.row_margin if margin is None else margin)
+    rates = (lim.max_yaw_rate_rps, lim.max_curvature_per_m, lim.max_lat_accel_mps2)
+    return _rate_limited(np.ascontiguousarray(heading, dtype=np.float64),
+                         np.ascontiguousarray(speed, dtype=np.float64),
+                         rates, share, cfg.knot_dt_s)  # fmt: skip
+
+
+@numba.njit(cache=True)
+def _rate_limited(
+    heading: np.ndarray,
+    speed: np.ndarray,
+    rates: tuple[float, float, float],
+    share: float,
+    dt: float,
+) -> np.ndarray:
+    """`reachable_heading` of heading (K,) [rad] at speed (K,) [m/s]; rates: max yaw rate
+    [rad/s], curvature [1/m] and lateral acceleration [m/s^2]; share: 1 - margin; dt [s]."""
+    yaw_rate, curvature, lat_accel = rates
+    k = heading.shape[0]
+    step = np.empty(k)  # [rad] the largest turn into each knot
+    turn = np.empty(k)  # [rad] the wrapped turn into each knot
+    within = True
+    for i in range(1, k):
+        rate = min(min(yaw_rate, curvature * speed[i]), lat_accel / max(speed[i], 1e-6))
+        step[i] = share * rate * dt
+        turn[i] = (heading[i] - heading[i - 1] + math.pi) % (2 * math.pi) - math.pi
+        within = within and abs(turn[i]) <= step[i]
+    out = np.empty(k)
+    if k == 0:
+        return out
+    out[0] = heading[0]
+    if within:
+        total = 0.0
+        for i in range(1, k):
+            total += turn[i]
+            out[i] = total + heading[0]
+        return out
+    prev = heading[0]
+    for i in range(1, k):
+        dev = (heading[i] - prev + math.pi) % (2 * math.pi) - math.pi
+        prev += min(max(dev, -step[i]), step[i])
+        out[i] = prev
+    return out
 
 
 def held_heading(velocity: np.ndarray, fallback: np.ndarray) -> np.ndarray:

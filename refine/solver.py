@@ -22,12 +22,15 @@ Per sample (REFINE.md, research §2.6):
    accepted plan meets every kinematic limit; `kinematic_fallback` false returns the last
    accepted pass, flagged in `violations_after`) or none was accepted, the learned plan comes
    back unchanged (`found=False`) with OSQP's status and the reason;
-7. when the chosen answer still overlaps a predicted agent box at some knot, the ego's escapes
-   (`refine/unavoidable.py`: brake / hold / accelerate, straight and steering) are tried: with
-   none collision free the answer is returned with the status "collision unavoidable"; else
-   one more pass is linearised along the first clear escape (trust region around it, every
-   overlapped pair slotted first), its answer taken when it is feasible and ranks better, and
-   an answer that still overlaps reads "collision not avoided" (`result.accepted_status`),
+7. when the chosen answer (with none feasible: the last accepted one) still overlaps a
+   predicted agent box at some knot, the ego's escapes (`refine/unavoidable.py`: brake /
+   hold / accelerate, straight and steering) are tried: with none collision free it reads
+   "collision unavoidable"; up to cfg.escape_passes more passes start from the first clear
+   escape (or, with none clear and no feasible pass, from the brake): linearised along it at
+   its own speeds (trust region around it, every overlapped pair slotted first), then around
+   each answer that still breaks a limit, tightened where it failed. The first feasible
+   answer is taken when it ranks better (or when there was none), and an answer that still
+   overlaps with an escape clear reads "collision not avoided" (`result.accepted_status`),
    never a clean "solved".
 
 The learned plan's own checks (`violations_before`) are not computed on the solve's path
@@ -72,7 +75,7 @@ from refine.result import (
     ViolationReport,
     accepted_status,
 )
-from refine.unavoidable import clear_escape
+from refine.unavoidable import clear_escape, escapes
 
 __all__ = ["Refiner", "osqp_settings", "solve_to_rows"]
 
@@ -206,19 +209,20 @@ class Refiner:
                                 priority=priority)  # fmt: skip
         chosen = best if (best is not None or cfg.kinematic_fallback) else last
         unavoidable = False
-        if chosen is not None and chosen.report.collides:
+        answer = chosen if chosen is not None else last  # with none feasible: the last one
+        if answer is not None and answer.report.collides:
             escape = clear_escape(inp, prep.agents, cfg)
             unavoidable = escape is None
-            if escape is not None and cfg.escape_pass:  # one more pass, around the escape
-                seen = chosen.report.colliding_pairs
+            if escape is None and chosen is None:  # no pass met the limits: along the brake
+                escape = next((e for e in escapes(inp, cfg) if e.name == "brake"), None)
+            if escape is not None and cfg.escape_passes > 0:
+                seen = priority if chosen is None else chosen.report.colliding_pairs
                 if priority is not None and seen is not None:
                     seen = priority | seen
-                lin = Linearisation(escape.xy, escape.velocity, True, lat, lon, priority=seen)
-                _, step, _, status, iters, _ = self._pass(prep, lin, before, times)
-                statuses.append(status)
+                lin = Linearisation(escape.xy, escape.velocity, True, lat, lon, priority=seen,
+                                    own_speed=True)  # fmt: skip
+                chosen, iters = self._escape_passes(prep, lin, before, times, chosen, statuses)
                 iterations += iters
-                if step is not None and step.feasible and step.rank < chosen.rank:
-                    chosen = step
         build_s += times[0]
         solve_s = times[1]
         if chosen is None and last is not None and last.report.kinematics is not None:
@@ -245,6 +249,38 @@ class Refiner:
             )
         return self._result(inp, chosen, before, tuple(statuses), iterations, build_s, solve_s,
                             unavoidable)  # fmt: skip
+
+    def _escape_passes(
+        self,
+        prep: PreparedSample,
+        lin: Linearisation,
+        before: LazyReport,
+        times: list[float],
+        chosen: Pass | None,
+        statuses: list[str],
+    ) -> tuple[Pass | None, int]:
+        """Up to cfg.escape_passes passes from `lin` (along an escape, its own speeds): the
+        first answer that meets every limit replaces `chosen` when it ranks better (or when
+        nothing was chosen); one that breaks a limit gets one more pass around it, tightened
+        where it failed. Returns (the pass to return, the iterations spent); appends the
+        statuses."""
+        cfg, iterations = self.cfg, 0
+        for _ in range(cfg.escape_passes):
+            _, step, _, status, iters, _ = self._pass(prep, lin, before, times)
+            statuses.append(status)
+            iterations += iters
+            if step is None:
+                break
+            self._cold = False
+            if step.feasible:
+                if chosen is None or step.rank < chosen.rank:
+                    chosen = step
+                break
+            fine = None if step.fine is None else step.fine[0]
+            lat, lon = tightened_scales(step.dense, lin.lat_scale, lin.lon_scale, cfg, fine)
+            lin = Linearisation(step.dense.xy, step.dense.velocity, True, lat, lon,
+                                priority=lin.priority)  # fmt: skip
+        return chosen, iterations
 
     # ------------------------------------------------------------------ results
 

@@ -30,7 +30,7 @@ need more jerk is left out. The limits are the QP rows' (times 1 - cfg.row_margi
 is a plan the refiner could have returned. Speed and heading are integrated at the knots,
 positions in `_FINE_STEPS` steps per knot interval. Planning frame [m]; knots every
 knot_dt_s. The agent and boundary tests are `refine.checks.agent_overlap` (first_knot 0) and
-`boundary_crossing_knots`, batched over the escapes.
+`boundary_crossing_knots`, batched over the escapes in their numba kernels.
 """
 
 from __future__ import annotations
@@ -39,10 +39,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ppad_opt.boxes import rect_corners, sat_overlap_centred
+from ppad_opt.boxes import rect_corners
 from ppad_opt.kinematics import MIN_SPEED_FOR_HEADING_MPS
 from refine.agents import AgentKnots
 from refine.boundary_rows import Segments
+from refine.checks import _escape_crossings, _overlap_batch
 from refine.config import RefineConfig
 from refine.inputs import RefineInput
 from refine.reference import held_heading, initial_accel
@@ -266,55 +267,17 @@ def _agent_hits(
     centre: np.ndarray, heading: np.ndarray, agents: AgentKnots, cfg: RefineConfig
 ) -> np.ndarray:
     """(E,) whether footprints with centres (E, K, 2) [m] and headings (E, K) [rad] overlap
-    a considered, valid agent box at a knot 0..K-1 (`agent_overlap`, first_knot 0: the
-    boxes whose bounding circles touch the footprint's are SAT-tested; first the agent
-    points near the knot's bounding box of all escapes)."""
-    hit = np.zeros(centre.shape[0], dtype=bool)
-    ai, mi, ki = np.nonzero(agents.valid & agents.considered[:, :, None])  # (P,) points
-    if ai.size == 0:
-        return hit
-    pts = agents.center[ai, mi, ki]
-    reach2 = (agents.radius[ai] + cfg.ego_half_diagonal_m) ** 2
-    lo, hi = centre.min(axis=0)[ki], centre.max(axis=0)[ki]  # (P, 2)
-    out = np.maximum(lo - pts, 0.0) + np.maximum(pts - hi, 0.0)
-    near = (out * out).sum(-1) < reach2
-    ai, mi, ki, pts, reach2 = ai[near], mi[near], ki[near], pts[near], reach2[near]
-    d = pts - centre[:, ki]  # (E, P', 2)
-    ei, pi = np.nonzero((d * d).sum(-1) < reach2)
-    if ei.size == 0:
-        return hit
-    half_ego = np.array([0.5 * cfg.ego_length_m, 0.5 * cfg.ego_width_m])
-    depth = sat_overlap_centred(
-        centre[ei, ki[pi]], heading[ei, ki[pi]], half_ego, pts[pi],
-        agents.yaw[ai[pi], mi[pi], ki[pi]], agents.half_lw[ai[pi]],
-    )  # fmt: skip
-    hit[ei[depth > 0]] = True
-    return hit
+    a considered, valid agent box at a knot 0..K-1 (`agent_overlap`, first_knot 0, batched:
+    the agent points near the knot's bounding box of all escapes, then the boxes whose
+    bounding circles touch the footprint's are SAT-tested)."""
+    return _overlap_batch(centre, heading, agents, cfg, 0)[0] > 0
 
 
 def _boundary_hits(footprints: np.ndarray, segments: Segments) -> np.ndarray:
     """(E,) whether a footprint (E, K, 4, 2) [m] at a knot 1..K-1 meets a boundary segment
     (`boundary_crossing_knots`: separating axes = the footprint's two and the segment
     normal), tested where their bounding boxes meet."""
-    q0, q1, _ = segments
-    fp = footprints[:, 1:]
-    c0, c1, c2, c3 = fp[:, :, 0, None], fp[:, :, 1, None], fp[:, :, 2, None], fp[:, :, 3, None]
-    lo = np.minimum(np.minimum(c0, c1), np.minimum(c2, c3))  # (E, K-1, 1, 2)
-    hi = np.maximum(np.maximum(c0, c1), np.maximum(c2, c3))
-    s_lo, s_hi = np.minimum(q0, q1), np.maximum(q0, q1)  # (G, 2)
-    near = (lo[..., 0] <= s_hi[:, 0]) & (hi[..., 0] >= s_lo[:, 0])  # (E, K-1, G)
-    near &= (lo[..., 1] <= s_hi[:, 1]) & (hi[..., 1] >= s_lo[:, 1])
-    ei, ki, gi = np.nonzero(near)
-    box, a, b = fp[ei, ki], q0[gi], q1[gi]  # (N, 4, 2), (N, 2), (N, 2)
-    d = b - a
-    separated = np.zeros(ei.shape[0], dtype=bool)
-    for axis in (box[:, 1] - box[:, 0], box[:, 2] - box[:, 1], np.stack([-d[:, 1], d[:, 0]], -1)):
-        pb = (box * axis[:, None]).sum(-1)
-        sa, sb = (a * axis).sum(-1), (b * axis).sum(-1)
-        separated |= (pb.max(-1) < np.minimum(sa, sb)) | (pb.min(-1) > np.maximum(sa, sb))
-    hit = np.zeros(footprints.shape[0], dtype=bool)
-    hit[ei[~separated]] = True
-    return hit
+    return _escape_crossings(footprints, segments[0], segments[1])
 
 
 def clear_escape(inp: RefineInput, agents: AgentKnots, cfg: RefineConfig) -> Escape | None:

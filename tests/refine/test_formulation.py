@@ -98,7 +98,7 @@ def test_slots_are_chosen_again_along_each_answer() -> None:
     t, _ = frames(np.full(cfg.num_knots, np.pi / 2))
     first, _ = select_slots(prep.agents, lin.xy + cfg.ego_center_ahead_m * t, cfg)
     assert sorted(first.tolist()) == [0, 1]  # A and P along the plan, not B
-    alone = replace(cfg, scp_passes=1, kinematic_fallback=False, escape_pass=False)
+    alone = replace(cfg, scp_passes=1, kinematic_fallback=False, escape_passes=0)
     one = Refiner(alone).refine(inp)
     b_center = np.stack([6.0 * (one.t_s - 2.7), np.full(one.t_s.shape, 8.0)], axis=1)
     assert _overlap_knots(one, b_center, np.zeros(cfg.num_knots))  # pass 1 runs into B
@@ -157,7 +157,7 @@ def test_a_knot_that_needs_slack_relaxes_only_itself() -> None:
 def test_the_best_kinematically_feasible_pass_is_returned(monkeypatch) -> None:
     """Passes whose checks read: feasible with 3 collision knots, infeasible with 0, feasible
     with 5, infeasible, ...: the first one comes back (fewest collisions among the feasible
-    passes), not the last accepted one, not the escape pass's and not a fallback."""
+    passes), not the last accepted one, not the escape passes' and not a fallback."""
     from refine import solver as solver_mod
 
     inp = scenes.straight_5mps_no_agents()
@@ -181,7 +181,7 @@ def test_the_best_kinematically_feasible_pass_is_returned(monkeypatch) -> None:
     monkeypatch.setattr(solver_mod, "check_pass", scripted)
     res = refiner.refine(inp)
     assert res.found and res.violations_after.collision_knots == 3
-    assert len(seen) == 4 and res.scp_passes == 4  # 3 SCP passes (then more collisions) + escape
+    assert len(seen) == 5 and res.scp_passes == 5  # 3 SCP passes + 2 escape passes
 
 
 # --- defect 4: the first jerk row is hard, the pinned a_0 is one the car can have

@@ -7,8 +7,10 @@ limit: the plan is accepted (it is the best the limits allow) with the status "c
 unavoidable" (no escape clears the box), and `ppad refine` / `ppad eval` / `ppad report` count
 it as such. A stopped car 12 m ahead with no collision rows (collision_slots 0) is avoidable
 (braking clears it): "collision not avoided". A stopped car 18 m ahead at 10 m/s is inside the
-braking distance: only a swerve clears it, on an open road, not in a 4 m wide lane. Every
-escape meets the kinematic limits at its knots.
+braking distance: only a swerve clears it, on an open road, not in a 4 m wide lane; the
+escape passes follow the swerve. Every escape meets the kinematic limits at its knots. A
+creeping ego whose single pass breaks the curvature limit next to a car on it gets a pass
+along the brake instead of a fallback.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from refine.checks import (
     ego_footprints,
     footprint_centres,
 )
+from refine.problem import Linearisation, prepare_sample, relinearise
 from refine.reference import initial_accel
 from refine.unavoidable import Escape, clear_escape, escapes, no_escape
 from tests.planners.tiny_cache import convert_tiny_world
@@ -79,7 +82,7 @@ def test_an_avoidable_collision_left_without_rows_is_not_avoided() -> None:
     stopped car 12 m ahead; braking would have cleared it, so the status is "collision not
     avoided"."""
     inp = scenes.stopped_car_12m_plan_5mps()
-    res = Refiner(RefineConfig(collision_slots=0, escape_pass=False)).refine(inp)
+    res = Refiner(RefineConfig(collision_slots=0, escape_passes=0)).refine(inp)
     assert res.found and res.violations_after.collision_knots > 0
     assert scenes.overlap_knots(res.xy, res.velocity_mps, inp) > 0
     assert res.status == "collision not avoided"
@@ -214,7 +217,7 @@ def test_the_refiner_reports_a_swerve_escape(scene, status: str) -> None:
     """collision_slots 0 and no escape pass: the QP drives into the car; a swerve would have
     cleared it on the open road (the refiner's failure), not in the narrow lane."""
     inp = scene()
-    res = Refiner(RefineConfig(collision_slots=0, escape_pass=False)).refine(inp)
+    res = Refiner(RefineConfig(collision_slots=0, escape_passes=0)).refine(inp)
     assert res.found and scenes.overlap_knots(res.xy, res.velocity_mps, inp) > 0
     assert res.status == status, (res.status, res.pass_statuses)
 
@@ -274,10 +277,74 @@ def test_the_escape_pass_clears_a_car_the_rows_left_out() -> None:
     trust region of it and stops short of the car: "solved", one pass more than without it,
     checked by the independent SAT at every knot."""
     inp = scenes.stopped_car_12m_plan_5mps()
-    without = Refiner(RefineConfig(collision_slots=0, escape_pass=False)).refine(inp)
+    without = Refiner(RefineConfig(collision_slots=0, escape_passes=0)).refine(inp)
     res = Refiner(RefineConfig(collision_slots=0)).refine(inp)
     assert scenes.overlap_knots(without.xy, without.velocity_mps, inp) > 0
     assert res.found and res.status == "solved", (res.status, res.pass_statuses)
     assert scenes.overlap_knots(res.xy, res.velocity_mps, inp) == 0
     assert res.scp_passes == without.scp_passes + 1
     assert not res.violations_after.kinematics.any_violation
+
+
+def test_the_escape_passes_follow_a_swerve_past_a_car_inside_the_braking_distance() -> None:
+    """The car standing 18 m ahead at 10 m/s on the open road: the SCP passes brake into it;
+    the passes from the first clear escape (brake+left) at its own speeds clear it, but the
+    first one's answer brakes past the deceleration limit (its rows follow the escape's
+    heading): one escape pass reads "collision not avoided", the default three "solved",
+    passed on the left within every limit (the independent SAT and kinematic check)."""
+    inp = stopped_car_18m_open_road_10mps()
+    one = Refiner(RefineConfig(escape_passes=1)).refine(inp)
+    assert one.status == "collision not avoided", (one.status, one.pass_statuses)
+    res = Refiner(RefineConfig()).refine(inp)
+    assert res.found and res.status == "solved", (res.status, res.pass_statuses)
+    assert scenes.overlap_knots(res.xy, res.velocity_mps, inp) == 0
+    assert not check_kinematics(scenes.states_dense(res), CFG.limits).any_violation
+    assert res.xy[-1, 0] < -1.9  # passed on the left
+
+
+def zigzag_crawl_from_rest(**fields) -> RefineInput:
+    """The ego creeping at 0.045 m/s; a noisy learned plan stepping back and forth within
+    1.6 m (bench sample 241's): any turn at a crawl is a large curvature."""
+    plan = [[-0.02, 0.62], [0.03, -0.23], [0.17, 0.54], [0.08, 0.61], [-0.1, 0.82], [0.37, 1.52]]
+    return RefineInput(np.array(plan), (0.0, 0.045), (0.0, -0.035),
+                       sample_token="zigzag_crawl_from_rest", **fields)  # fmt: skip
+
+
+@pytest.mark.parametrize("on_ego", [False, True], ids=["no agents", "a car on the ego"])
+def test_no_feasible_pass_that_collides_is_followed_by_a_pass_along_the_brake(on_ego) -> None:
+    """One SCP pass (scp_passes 1) breaks the curvature limit: without escape passes the
+    learned plan comes back (a fallback). With a car on the ego (no escape clear) the pass
+    from the braking escape meets every limit: "collision unavoidable", not a fallback;
+    without agents nothing collides and the fallback stays (an escape is no way to fix a
+    plan the limits forbid)."""
+    inp = zigzag_crawl_from_rest(**(scenes.stopped_agent(0.0, scenes.EGO_AHEAD_M) if on_ego
+                                    else {}))  # fmt: skip
+    without = Refiner(RefineConfig(scp_passes=1, escape_passes=0)).refine(inp)
+    assert not without.found and "curvature" in without.fallback_reason
+    res = Refiner(RefineConfig(scp_passes=1)).refine(inp)
+    if not on_ego:
+        assert not res.found and res.scp_passes == 1
+        return
+    assert res.found and res.status == STATUS, (res.status, res.fallback_reason)
+    assert res.scp_passes == 2
+    assert not check_kinematics(scenes.states_dense(res), CFG.limits).any_violation
+
+
+@pytest.mark.parametrize("own_speed", [False, True])
+def test_an_escape_meets_its_own_lateral_rows(own_speed: bool) -> None:
+    """The swerve past the car 18 m ahead, as a linearisation with the trust region: at the
+    SCP passes' reduced speed (scp_speed_factor) its own lateral acceleration breaks the
+    lateral rows; at its own speeds (`Linearisation.own_speed`, the escape passes) it meets
+    them, so the pass can follow it."""
+    inp = stopped_car_18m_open_road_10mps()
+    prep = prepare_sample(inp, CFG)
+    esc = clear_escape(inp, prep.agents, CFG)
+    assert esc is not None and esc.name == "brake+left"
+    prob = relinearise(prep, Linearisation(esc.xy, esc.velocity, True, own_speed=own_speed))
+    lay = prob.layout
+    z = np.zeros(lay.n)
+    z[lay.p], z[lay.v], z[lay.a] = esc.xy.T, esc.velocity.T, esc.accel.T
+    rows = lay.rows["lat_accel"]
+    az = lay.matvec_A(prob.A_data, z)[rows]
+    excess = np.maximum(np.maximum(prob.l[rows] - az, az - prob.u[rows]), 0.0).max()
+    assert (excess < 1e-9) if own_speed else (excess > 0.1), excess
