@@ -20,7 +20,6 @@ import math
 import numba
 import numpy as np
 
-from ppad_opt.boxes import rect_corners
 from ppad_opt.kinematics import DenseTrajectory, check_kinematics
 from refine.agents import AgentKnots
 from refine.boundary_rows import Segments
@@ -231,10 +230,38 @@ def _escape_crossings(fp: np.ndarray, q0: np.ndarray, q1: np.ndarray) -> np.ndar
     return hit
 
 
+@numba.njit(cache=True)
+def _footprints(
+    xy: np.ndarray, cos: np.ndarray, sin: np.ndarray, ahead: float, length: float, width: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(K, 2) centres and (K, 4, 2) corners [m] of the ego footprints at positions xy (K, 2)
+    [m] with heading cosines / sines (K,) (numpy's: numba's may differ in the last bit);
+    ahead: the centre ahead of the position [m]; length, width: the footprint's [m]. The
+    arithmetic and corner order of `ppad_opt.boxes.rect_corners`, so the same bits."""
+    n_k = xy.shape[0]
+    centre, corners = np.empty((n_k, 2)), np.empty((n_k, 4, 2))
+    hl, hw = length * 0.5, width * 0.5
+    for k in range(n_k):
+        c, s = cos[k], sin[k]
+        cx, cy = xy[k, 0] + ahead * c, xy[k, 1] + ahead * s
+        centre[k, 0], centre[k, 1] = cx, cy
+        lx, ly, wx, wy = hl * c, hl * s, -hw * s, hw * c
+        for j, (sl, sw) in enumerate(((1.0, -1.0), (1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0))):
+            corners[k, j, 0] = cx + sl * lx + sw * wx
+            corners[k, j, 1] = cy + sl * ly + sw * wy
+    return centre, corners
+
+
+def _ego_boxes(xy: np.ndarray, heading: np.ndarray, cfg: RefineConfig) -> tuple[np.ndarray, ...]:
+    """`_footprints` at positions (K, 2) [m] with headings (K,) [rad]: (K, 2) centres and
+    (K, 4, 2) corners [m]."""
+    return _footprints(xy, np.cos(heading), np.sin(heading), cfg.ego_center_ahead_m,
+                       cfg.ego_length_m, cfg.ego_width_m)  # fmt: skip
+
+
 def ego_footprints(xy: np.ndarray, heading: np.ndarray, cfg: RefineConfig) -> np.ndarray:
     """(K, 4, 2) [m] ego footprint corners at positions (K, 2) with headings (K,) [rad]."""
-    t = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
-    return rect_corners(xy + cfg.ego_center_ahead_m * t, cfg.ego_length_m, cfg.ego_width_m, heading)
+    return _ego_boxes(xy, heading, cfg)[1]
 
 
 def agent_overlap(
@@ -254,8 +281,7 @@ def agent_overlap(
 
 def footprint_centres(xy: np.ndarray, heading: np.ndarray, cfg: RefineConfig) -> np.ndarray:
     """(K, 2) [m] ego footprint centres at positions (K, 2) with headings (K,) [rad]."""
-    t = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
-    return xy + cfg.ego_center_ahead_m * t
+    return _ego_boxes(xy, heading, cfg)[0]
 
 
 def boundary_crossing_knots(footprints: np.ndarray, segments: Segments) -> int:
@@ -277,9 +303,7 @@ def violation_report(
     if dense is None or not (np.isfinite(dense.xy).all() and np.isfinite(dense.velocity).all()):
         return ViolationReport(None, 0, 0.0, 0)
     kin = check_kinematics(dense, cfg.limits)
-    centre = footprint_centres(dense.xy, dense.heading, cfg)
+    centre, footprints = _ego_boxes(dense.xy, dense.heading, cfg)
     knots, depth, pairs = agent_overlap(centre, dense.heading, agents, cfg)
-    bnd = 0
-    if segments[0].shape[0]:
-        bnd = boundary_crossing_knots(ego_footprints(dense.xy, dense.heading, cfg), segments)
+    bnd = boundary_crossing_knots(footprints, segments) if segments[0].shape[0] else 0
     return ViolationReport(kin, knots, depth, bnd, colliding_pairs=pairs)

@@ -89,7 +89,9 @@ class RefineConfig:
     escape_passes: int = 3  # [-] an answer that still overlaps an agent gets up to this many
     # more passes from the first collision-free escape of the ego (`refine/unavoidable.py`;
     # the brake when none is clear and no pass met the limits), each around the previous
-    # answer while that breaks a limit; 0: none
+    # answer while that breaks a limit or collides; 0: none
+    escape_grid: int = 9  # [-] points per axis of the grid escapes tried when none of the
+    # named ones is clear (`refine/unavoidable.py`: 5 n^2 escapes); 0: the named ones only
 
     # --- backend
     backend: str = "osqp"  # "osqp" (persistent OSQP, the fast path) | "qpsolvers" | "nlp"
@@ -171,6 +173,7 @@ class RefineConfig:
             ("max_modes", 1),
             ("collision_slots", 0),
             ("escape_passes", 0),
+            ("escape_grid", 0),
             ("boundary_rows_per_side", 1),
             ("max_iter", 1),
             ("osqp_adaptive_rho_interval", 1),

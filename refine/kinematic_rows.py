@@ -26,12 +26,18 @@ Every bound is the limit times (1 - cfg.row_margin), in the first pass (1 -
 cfg.first_pass_row_margin): the rows hold along the linearisation heading, the re-check along
 the result's own, and the first pass's heading (the smoothed plan's) is the least sure. Rows
 are hard. Curvature and yaw rate are re-checked on the result (`refine/checks.py`).
+
+`fill_kinematic_rows` writes every sample-dependent entry and bound of these rows in one numba
+kernel (`_kinematic_rows`), with the arithmetic of the numpy expressions it replaced, so the
+rows are bitwise those of `lateral_accel_bound` and the formulas above.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 
+import numba
 import numpy as np
 
 from ppad_opt.kinematics import DenseTrajectory, unit_tangents
@@ -46,12 +52,15 @@ __all__ = [
     "tightened_scales",
 ]
 
+_COS_PI_8 = math.cos(math.pi / 8)  # the jerk octagon's inradius over its circumradius
+
 
 def lateral_accel_bound(
     speed_guess: np.ndarray, cfg: RefineConfig, margin: float | None = None
 ) -> np.ndarray:
     """(K,) [m/s^2] the lateral-acceleration row bound b_k at guessed speeds (K,) [m/s], the
-    limits times 1 - margin (default cfg.row_margin)."""
+    limits times 1 - margin (default cfg.row_margin); `_kinematic_rows` computes the same
+    per knot."""
     lim = cfg.limits
     scale = 1.0 - (cfg.row_margin if margin is None else margin)
     b = scale * np.minimum(lim.max_lat_accel_mps2, lim.max_curvature_per_m * speed_guess**2)
@@ -134,7 +143,8 @@ def fill_kinematic_rows(
     tangent: np.ndarray | None = None,
 ) -> None:
     """Fill the speed / accel / yaw-rate / heading / jerk rows' coefficients (A data `coo`)
-    and bounds (l, u), every limit times 1 - margin (default cfg.row_margin).
+    and bounds (l, u), every limit times 1 - margin (default cfg.row_margin), in one numba
+    kernel (`_kinematic_rows`).
 
     heading: (K,) [rad] linearisation heading; speed_guess: (K,) [m/s] the speed the lateral
     rows are bounded at; cone: (K,) [rad] the heading-cone half angle per knot (0: the
@@ -144,39 +154,101 @@ def fill_kinematic_rows(
     bounds; tangent: optional (K, 2) (cos, sin) of heading (computed once per pass).
     """
     lim = cfg.limits
-    t = (unit_tangents(heading) if tangent is None else tangent)[1:]  # (K-1, 2)
-    n = np.empty_like(t)
-    n[:, 0], n[:, 1] = -t[:, 1], t[:, 0]
-    margin = cfg.row_margin if margin is None else margin
-    scale = 1.0 - margin
-    layout.A_block(coo, "speed")[:] = t
-    layout.A_block(coo, "lon_accel")[:] = t
-    layout.A_block(coo, "lat_accel")[:] = n
-    w = scale * lim.max_yaw_rate_rps * t
-    layout.A_block(coo, "yaw_rate")[:] = np.concatenate(
-        [np.concatenate([n, -w], axis=1), np.concatenate([-n, -w], axis=1)]
-    )
-    c = np.tan(cfg.max_heading_deviation_rad if cone is None else cone[1:])[..., None]
-    layout.A_block(coo, "heading")[:] = np.concatenate([n - c * t, -n - c * t])
-    rows = layout.rows
-    l[rows["speed"]], u[rows["speed"]] = 0.0, scale * lim.max_speed_mps
-    lon = 1.0 if lon_scale is None else lon_scale[1:]
-    l[rows["lon_accel"]] = -scale * lim.max_decel_mps2 * lon
-    u[rows["lon_accel"]] = scale * lim.max_accel_mps2 * lon
-    b = lateral_accel_bound(speed_guess[1:], cfg, margin)
-    if lat_scale is not None:
-        b = b * lat_scale[1:]
-    l[rows["lat_accel"]], u[rows["lat_accel"]] = -b, b
-    l[rows["yaw_rate"]], u[rows["yaw_rate"]] = -np.inf, 0.0
-    hr = rows["heading"]
-    if cone is None:
-        l[hr], u[hr] = -np.inf, np.inf
-    else:  # a zero cone is one equality row (the opposite one-sided row is left inactive)
-        k1 = layout.num_knots - 1
-        zero = cone[1:] == 0.0
-        l[hr] = -np.inf
-        u[hr] = 0.0
-        l[hr.start : hr.start + k1][zero] = 0.0
-        u[hr.start + k1 : hr.stop][zero] = np.inf
-    j = scale * lim.max_jerk_mps3 * math.cos(math.pi / 8) * cfg.knot_dt_s
-    l[rows["jerk"]], u[rows["jerk"]] = -j, j
+    if tangent is None:
+        tangent = unit_tangents(heading)
+    if cone is None:  # the inactive rows keep the cfg's cone in their entries
+        tan_cone = np.full(tangent.shape[0] - 1, np.tan(cfg.max_heading_deviation_rad))
+    else:
+        tan_cone = np.tan(cone[1:])
+    entry_at, row_at = _family_offsets(layout)
+    _kinematic_rows(
+        coo, l, u, entry_at, row_at, tangent, speed_guess, cone, tan_cone, lat_scale, lon_scale,
+        (lim.max_speed_mps, lim.max_accel_mps2, lim.max_decel_mps2, lim.max_lat_accel_mps2,
+         lim.max_curvature_per_m, lim.max_yaw_rate_rps, lim.max_jerk_mps3),
+        cfg.lat_accel_floor_mps2,
+        1.0 - (cfg.row_margin if margin is None else margin),
+        cfg.knot_dt_s,
+    )  # fmt: skip
+
+
+@functools.lru_cache(maxsize=8)
+def _family_offsets(layout: ProblemLayout) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """The first A data entry (COO order) of the speed, lon_accel, lat_accel, yaw_rate and
+    heading rows, and the first row of those and of the jerk rows."""
+    fams = ("speed", "lon_accel", "lat_accel", "yaw_rate", "heading")
+    entry_at = tuple(layout.A_coo_offsets[f][0] for f in fams)
+    return entry_at, tuple(layout.rows[f].start for f in (*fams, "jerk"))
+
+
+@numba.njit(cache=True)
+def _kinematic_rows(
+    coo: np.ndarray,
+    l: np.ndarray,  # noqa: E741
+    u: np.ndarray,
+    entry_at: tuple[int, ...],
+    row_at: tuple[int, ...],
+    tangent: np.ndarray,
+    speed_guess: np.ndarray,
+    cone: np.ndarray | None,
+    tan_cone: np.ndarray,
+    lat_scale: np.ndarray | None,
+    lon_scale: np.ndarray | None,
+    limits: tuple[float, float, float, float, float, float, float],
+    lat_floor: float,
+    scale: float,
+    dt: float,
+) -> None:
+    """`fill_kinematic_rows`' rows of knots 1..K-1 (module docstring), in `ProblemLayout`'s
+    COO and row order: speed, lon_accel, lat_accel (K-1 rows each, 2 entries), yaw_rate and
+    heading (2 (K-1) rows, 4 / 2 entries; the + side, then the - side), jerk (4 (K-1) rows,
+    bounds only).
+
+    coo: (nnz_A,) A data, l / u: (m,) bounds, written from entry_at / row_at (the families'
+    first entry / row); tangent: (K, 2); speed_guess: (K,) [m/s]; cone: (K,) [rad] or None
+    (no cone rows); tan_cone: (K-1,) the tangent of cone[1:] (of the cfg's heading
+    deviation where cone is None); lat_scale / lon_scale: (K,) or None; limits: max speed
+    [m/s], accel, decel, lateral accel [m/s^2], curvature [1/m], yaw rate [rad/s], jerk
+    [m/s^3]; lat_floor [m/s^2]; scale: 1 - margin; dt [s] the knot spacing.
+    """
+    max_speed, max_accel, max_decel, max_lat, max_curv, max_yaw_rate, max_jerk = limits
+    e_speed, e_lon, e_lat, e_yaw, e_head = entry_at
+    r_speed, r_lon, r_lat, r_yaw, r_head, r_jerk = row_at
+    nk = tangent.shape[0] - 1
+    rate = scale * max_yaw_rate
+    jerk = scale * max_jerk * _COS_PI_8 * dt
+    for i in range(nk):
+        tx, ty = tangent[i + 1, 0], tangent[i + 1, 1]
+        nx, ny = -ty, tx
+        coo[e_speed + 2 * i], coo[e_speed + 2 * i + 1] = tx, ty
+        coo[e_lon + 2 * i], coo[e_lon + 2 * i + 1] = tx, ty
+        coo[e_lat + 2 * i], coo[e_lat + 2 * i + 1] = nx, ny
+        wx, wy = rate * tx, rate * ty
+        j = e_yaw + 4 * i
+        coo[j], coo[j + 1], coo[j + 2], coo[j + 3] = nx, ny, -wx, -wy
+        j = e_yaw + 4 * (nk + i)
+        coo[j], coo[j + 1], coo[j + 2], coo[j + 3] = -nx, -ny, -wx, -wy
+        c = tan_cone[i]
+        coo[e_head + 2 * i], coo[e_head + 2 * i + 1] = nx - c * tx, ny - c * ty
+        j = e_head + 2 * (nk + i)
+        coo[j], coo[j + 1] = -nx - c * tx, -ny - c * ty
+        l[r_speed + i], u[r_speed + i] = 0.0, scale * max_speed
+        lo, hi = -scale * max_decel, scale * max_accel
+        if lon_scale is not None:
+            lo, hi = lo * lon_scale[i + 1], hi * lon_scale[i + 1]
+        l[r_lon + i], u[r_lon + i] = lo, hi
+        v = speed_guess[i + 1]  # `lateral_accel_bound`
+        b = np.maximum(scale * np.minimum(max_lat, max_curv * (v * v)), lat_floor)
+        if lat_scale is not None:
+            b = b * lat_scale[i + 1]
+        l[r_lat + i], u[r_lat + i] = -b, b
+        l[r_yaw + i], u[r_yaw + i] = -np.inf, 0.0
+        l[r_yaw + nk + i], u[r_yaw + nk + i] = -np.inf, 0.0
+        if cone is None:
+            l[r_head + i], u[r_head + i] = -np.inf, np.inf
+            l[r_head + nk + i], u[r_head + nk + i] = -np.inf, np.inf
+        else:  # a zero cone is one equality row (the opposite one-sided row is left inactive)
+            zero = cone[i + 1] == 0.0
+            l[r_head + i], u[r_head + i] = 0.0 if zero else -np.inf, 0.0
+            l[r_head + nk + i], u[r_head + nk + i] = -np.inf, np.inf if zero else 0.0
+        for j in range(r_jerk + 4 * i, r_jerk + 4 * i + 4):
+            l[j], u[j] = -jerk, jerk

@@ -12,9 +12,11 @@ knots than the learned plan does. An accepted pass carries its independent check
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from ppad_opt.kinematics import (
@@ -37,6 +39,76 @@ __all__ = ["Pass", "check_pass", "settle_slacks"]
 _FINE_STEP_S = 0.01  # [s] the re-check between the knots samples every 10 ms
 
 
+@numba.njit(cache=True)
+def _maximum(a: float, b: float) -> float:
+    """np.maximum of two floats: NaN if either is, b when they are equal (so +0.0 of -0.0
+    and 0.0)."""
+    return a if a > b or a != a else b
+
+
+@numba.njit(cache=True)
+def _raise_slacks(
+    z: np.ndarray, az: np.ndarray, lo: np.ndarray, slack: np.ndarray, row0: int, rows: int,
+    scale: float,
+) -> None:  # fmt: skip
+    """z[slack] += max(0, the largest (lo - az) / scale of its soft rows), in place: slack
+    (P, Q) the slack indices; the family's `rows` rows from row0 on, in (P, R, Q) order; z
+    (n,); az, lo (m,) [row units]; scale: row units per metre of slack."""
+    n_p, n_q = slack.shape
+    if n_p * n_q == 0:
+        return
+    n_r = rows // (n_p * n_q)
+    for p in range(n_p):
+        for q in range(n_q):
+            r = row0 + p * n_r * n_q + q
+            short = (lo[r] - az[r]) / scale
+            for _ in range(1, n_r):
+                r += n_q
+                short = _maximum(short, (lo[r] - az[r]) / scale)
+            z[slack[p, q]] += _maximum(short, 0.0)
+
+
+@numba.njit(cache=True)
+def _settle(
+    indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, z: np.ndarray, lo: np.ndarray,
+    hi: np.ndarray, hard: np.ndarray, s_coll: np.ndarray, coll: tuple[int, int],
+    s_bnd: np.ndarray, bnd: tuple[int, int], scale: float,
+) -> tuple[np.ndarray, float]:  # fmt: skip
+    """`settle_slacks` of z (n,) in place, for A (m, n) given by its CSC indptr (n + 1,),
+    indices and data (nnz,); lo, hi (m,) its bounds l, u [row units]; hard (m,) bool the hard
+    rows; s_coll (S, K-1) / s_bnd (2, K-1) the slack indices, coll / bnd (first row, rows) of
+    their soft families; scale: `SOFT_ROW_SCALE`. Returns ((m,) A z before the slacks were
+    raised, its largest hard-row violation [row units], inf if one is not finite). A z sums
+    each row in CSC order from 0.0, as `ProblemLayout.matvec_A` (np.bincount) does."""
+    for slack in (s_coll, s_bnd):
+        for p in range(slack.shape[0]):
+            for q in range(slack.shape[1]):
+                z[slack[p, q]] = _maximum(z[slack[p, q]], 0.0)
+    az = np.zeros(lo.shape[0])
+    for col in range(indptr.shape[0] - 1):
+        for j in range(indptr[col], indptr[col + 1]):
+            az[indices[j]] += data[j] * z[col]
+    _raise_slacks(z, az, lo, s_coll, coll[0], coll[1], scale)
+    _raise_slacks(z, az, lo, s_bnd, bnd[0], bnd[1], scale)
+    worst = 0.0
+    for r in range(lo.shape[0]):
+        if hard[r]:
+            v = _maximum(_maximum(lo[r] - az[r], az[r] - hi[r]), 0.0)
+            if not math.isfinite(v):
+                return az, math.inf
+            worst = _maximum(worst, v)
+    return az, worst
+
+
+def _settled(prob: RefineProblem, z: np.ndarray) -> tuple[np.ndarray, float]:
+    """`_settle` of z (n,) for `prob`: (A z, the largest hard-row violation [row units])."""
+    lay = prob.layout
+    coll, bnd = lay.rows["collision"], lay.rows["boundary"]
+    return _settle(lay.A_indptr, lay.A_indices, prob.A_data, z, prob.l, prob.u, lay.hard_rows,
+                   lay.s_coll, (coll.start, coll.stop - coll.start), lay.s_bnd,
+                   (bnd.start, bnd.stop - bnd.start), SOFT_ROW_SCALE)  # fmt: skip
+
+
 def settle_slacks(prob: RefineProblem, z: np.ndarray) -> np.ndarray:
     """Set the slacks of z (n,) in place to what its positions need: each at least 0 and at
     least its soft rows' shortfall l - A z (the solver meets the rows only to its tolerance,
@@ -44,18 +116,7 @@ def settle_slacks(prob: RefineProblem, z: np.ndarray) -> np.ndarray:
     reported cost look lower than the trajectory's). Then every soft row holds exactly and
     `RefineProblem.objective` is the cost of the trajectory itself. Returns (m,) A z before
     the slacks were raised (the same on every row that holds no slack)."""
-    lay = prob.layout
-    z[lay.s_coll] = np.maximum(z[lay.s_coll], 0.0)
-    z[lay.s_bnd] = np.maximum(z[lay.s_bnd], 0.0)
-    az = lay.matvec_A(prob.A_data, z)
-    for family, slack in (("collision", lay.s_coll), ("boundary", lay.s_bnd)):
-        rows = lay.rows[family]
-        if slack.size == 0:
-            continue
-        short = (prob.l[rows] - az[rows]).reshape(slack.shape[0], -1, slack.shape[1])
-        short /= SOFT_ROW_SCALE  # row units -> metres of slack
-        z[slack] += np.maximum(short.max(axis=1), 0.0)
-    return az
+    return _settled(prob, z)[0]
 
 
 @dataclass(frozen=True)
@@ -115,9 +176,7 @@ def check_pass(
     z = z.copy()
     lay = prob.layout
     z[lay.initial_cols] = prob.l[lay.rows["initial"]]
-    az = settle_slacks(prob, z)  # A z: the hard rows do not hold the slacks
-    hard = np.maximum(np.maximum(prob.l - az, az - prob.u), 0.0)[lay.hard_rows]
-    worst = float(hard.max(initial=0.0)) if np.isfinite(hard).all() else float("inf")
+    worst = _settled(prob, z)[1]  # `settle_slacks`; the hard rows do not hold the slacks
     if worst > cfg.accept_tolerance:
         return None, (
             f"osqp status {status!r}: a hard row is violated by {worst:.3g} > "

@@ -44,20 +44,13 @@ from dataclasses import replace
 
 import numpy as np
 
-from ppad_opt.kinematics import (
-    DenseTrajectory,
-)
+from ppad_opt.kinematics import DenseTrajectory
 from refine.agents import agent_knots
 from refine.checks import violation_report
 from refine.config import RefineConfig
 from refine.inputs import RefineInput
 from refine.kinematic_rows import tightened_scales
-from refine.osqp_workspace import (
-    OsqpWorkspace,
-    check_stall_solver,
-    osqp_settings,
-    solve_to_rows,
-)
+from refine.osqp_workspace import OsqpWorkspace, check_stall_solver, osqp_settings, solve_to_rows
 from refine.passes import Pass, check_pass
 from refine.problem import (
     Linearisation,
@@ -162,7 +155,6 @@ class Refiner:
             lambda: violation_report(prep.reference, prep.agents, inp.boundary_segments, cfg)
         )
         times = [0.0, 0.0]  # [s] building + checking, solving (`_pass` adds to them)
-
         lin: Linearisation | None = None
         best: Pass | None = None  # the best kinematically feasible pass
         last: Pass | None = None  # the last accepted pass
@@ -213,15 +205,17 @@ class Refiner:
         if answer is not None and answer.report.collides:
             escape = clear_escape(inp, prep.agents, cfg)
             unavoidable = escape is None
+            start = escape
             if escape is None and chosen is None:  # no pass met the limits: along the brake
-                escape = next((e for e in escapes(inp, cfg) if e.name == "brake"), None)
-            if escape is not None and cfg.escape_passes > 0:
+                start = next((e for e in escapes(inp, cfg) if e.name == "brake"), None)
+            if start is not None and cfg.escape_passes > 0:
                 seen = priority if chosen is None else chosen.report.colliding_pairs
                 if priority is not None and seen is not None:
                     seen = priority | seen
-                lin = Linearisation(escape.xy, escape.velocity, True, lat, lon, priority=seen,
+                lin = Linearisation(start.xy, start.velocity, True, lat, lon, priority=seen,
                                     own_speed=True)  # fmt: skip
-                chosen, iters = self._escape_passes(prep, lin, before, times, chosen, statuses)
+                chosen, iters = self._escape_passes(prep, lin, before, times, chosen, statuses,
+                                                    clear=escape is not None)  # fmt: skip
                 iterations += iters
         build_s += times[0]
         solve_s = times[1]
@@ -258,13 +252,16 @@ class Refiner:
         times: list[float],
         chosen: Pass | None,
         statuses: list[str],
+        clear: bool,
     ) -> tuple[Pass | None, int]:
-        """Up to cfg.escape_passes passes from `lin` (along an escape, its own speeds): the
-        first answer that meets every limit replaces `chosen` when it ranks better (or when
-        nothing was chosen); one that breaks a limit gets one more pass around it, tightened
-        where it failed. Returns (the pass to return, the iterations spent); appends the
-        statuses."""
+        """Up to cfg.escape_passes passes from `lin` (along an escape, its own speeds), each
+        next one around the previous answer (tightened where it broke a limit, the pairs it
+        overlapped slotted first) until one meets every limit and, from a clear escape
+        (`clear`), overlaps no agent; a feasible answer replaces `chosen` when it ranks better
+        (or when nothing was chosen). Returns (the pass to return, the iterations spent);
+        appends the statuses."""
         cfg, iterations = self.cfg, 0
+        priority = lin.priority
         for _ in range(cfg.escape_passes):
             _, step, _, status, iters, _ = self._pass(prep, lin, before, times)
             statuses.append(status)
@@ -272,14 +269,19 @@ class Refiner:
             if step is None:
                 break
             self._cold = False
-            if step.feasible:
-                if chosen is None or step.rank < chosen.rank:
-                    chosen = step
+            if step.feasible and (chosen is None or step.rank < chosen.rank):
+                chosen = step
+            if step.feasible and not (clear and step.report.collides):
                 break
-            fine = None if step.fine is None else step.fine[0]
-            lat, lon = tightened_scales(step.dense, lin.lat_scale, lin.lon_scale, cfg, fine)
+            lat, lon = lin.lat_scale, lin.lon_scale
+            if not step.feasible:
+                fine = None if step.fine is None else step.fine[0]
+                lat, lon = tightened_scales(step.dense, lat, lon, cfg, fine)
+            hit = step.report.colliding_pairs
+            if hit is not None:
+                priority = hit if priority is None else priority | hit
             lin = Linearisation(step.dense.xy, step.dense.velocity, True, lat, lon,
-                                priority=lin.priority)  # fmt: skip
+                                priority=priority)  # fmt: skip
         return chosen, iterations
 
     # ------------------------------------------------------------------ results

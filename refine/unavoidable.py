@@ -16,7 +16,13 @@ pass. The escapes, in the order they are tried:
   limit), each turning left and right as hard as the car may at its speed, a_lat =
   min(max_lat_accel, max_curvature v^2, max_yaw_rate v); then the same with the lateral
   target 0 from `_STRAIGHTEN_S` on (a swerve that straightens). A steering escape must also
-  keep its footprint off every road boundary segment: a swerve off the road is no escape.
+  keep its footprint off every road boundary segment: a swerve off the road is no escape;
+- when none of those is clear, the grid family (`cfg.escape_grid` = n >= 2): every
+  longitudinal share and every lateral share of the bound in linspace(-1, 1, n), turning
+  throughout or straightening from 0.5, 1, 1.5 or 2 s (5 n^2 escapes: 405 at n = 9). A gap in
+  a queue that half the acceleration limit reaches, or a swerve at half the lateral bound,
+  is found there: on the bench's inputs 4 of the 11 answers the named escapes called
+  unavoidable had a clear grid escape.
 
 Each escape starts at the QP's knot 0 (position (0, 0), v_0 = the ego velocity, a_0 =
 `initial_accel`) and moves its acceleration vector towards its target (longitudinal, lateral
@@ -35,6 +41,7 @@ knot_dt_s. The agent and boundary tests are `refine.checks.agent_overlap` (first
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -54,6 +61,7 @@ _FINE_STEPS = 10  # position integration steps per knot interval
 _RELEASE_JERK_SHARE = 0.8  # [-] of the jerk limit assumed to release a_lon at rest / max speed
 _LOOKAHEAD_S = 0.5  # [s] a braking escape's lateral target is the bound this far ahead
 _STRAIGHTEN_S = 1.0  # [s] the straightening escapes' lateral target is 0 from here on
+_GRID_STRAIGHTEN_S = (np.inf, 0.5, 1.0, 1.5, 2.0)  # [s] the grid family's straightening times
 # (longitudinal target as a share of max_decel (< 0) / max_accel (> 0), name)
 _LONGITUDINAL: tuple[tuple[float, str], ...] = (
     (-1.0, "brake"),
@@ -100,18 +108,30 @@ class _Batch:
                       self.accel[i], self.heading[i])  # fmt: skip
 
 
-def _targets() -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[str, ...]]:
-    """(E,) longitudinal share, side (+1 left, -1 right, 0 straight) and straightening time
-    [s] of the escapes, and their names, in the order they are tried."""
-    rows = [(share, 0.0, np.inf, name) for share, name in _LONGITUDINAL[:3]]
-    rows += [
-        (share, side, t_end, f"{name}+{side_name}{suffix}")
-        for t_end, suffix in ((np.inf, ""), (_STRAIGHTEN_S, "+straight"))
-        for share, name in _LONGITUDINAL
-        for side, side_name in ((1.0, "left"), (-1.0, "right"))
-    ]
+@functools.lru_cache(maxsize=4)
+def _targets(grid: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[str, ...]]:
+    """(E,) longitudinal share, side (+1 left, -1 right, 0 straight; a share of the lateral
+    bound) and straightening time [s] of the escapes, and their names, in the order they
+    are tried: the named ones, or with grid >= 2 the grid family (module docstring). The
+    arrays are read-only (cached)."""
+    if grid >= 2:
+        axis = np.linspace(-1.0, 1.0, grid)
+        rows = [(share, side, t_end, f"grid lon {share:+.2f} lat {side:+.2f}"
+                 + ("" if t_end == np.inf else f" straight at {t_end:g} s"))
+                for t_end in _GRID_STRAIGHTEN_S for share in axis for side in axis]  # fmt: skip
+    else:
+        rows = [(share, 0.0, np.inf, name) for share, name in _LONGITUDINAL[:3]]
+        rows += [
+            (share, side, t_end, f"{name}+{side_name}{suffix}")
+            for t_end, suffix in ((np.inf, ""), (_STRAIGHTEN_S, "+straight"))
+            for share, name in _LONGITUDINAL
+            for side, side_name in ((1.0, "left"), (-1.0, "right"))
+        ]
     share, side, until, names = zip(*rows, strict=True)
-    return np.array(share), np.array(side), np.array(until), names
+    out = np.array(share), np.array(side), np.array(until)
+    for arr in out:
+        arr.setflags(write=False)
+    return (*out, names)
 
 
 @dataclass(frozen=True)
@@ -155,9 +175,10 @@ class _Limits:
         return np.minimum(np.minimum(self.kappa * speed, self.yaw) * speed, self.lat)
 
 
-def _integrate(inp: RefineInput, cfg: RefineConfig) -> _Batch:
-    """Every escape (module docstring), those that stay within the limits kept."""
-    share, side, until, names = _targets()
+def _integrate(inp: RefineInput, cfg: RefineConfig, grid: int = 0) -> _Batch:
+    """Every escape (module docstring; grid >= 2: of the grid family), those that stay within
+    the limits kept."""
+    share, side, until, names = _targets(grid)
     v0 = inp.ego_velocity_mps
     s0 = float(np.hypot(v0[0], v0[1]))
     th0 = float(held_heading(v0[None], np.array([np.pi / 2]))[0])
@@ -282,8 +303,18 @@ def _boundary_hits(footprints: np.ndarray, segments: Segments) -> np.ndarray:
 
 def clear_escape(inp: RefineInput, agents: AgentKnots, cfg: RefineConfig) -> Escape | None:
     """The first escape (module docstring) whose footprints overlap no considered, valid
-    agent box at knots 0..K-1 and, if it steers, meet no road boundary; None when none."""
-    batch = _integrate(inp, cfg)
+    agent box at knots 0..K-1 and, if it steers, meet no road boundary: of the named ones,
+    else of the grid family (cfg.escape_grid); None when none."""
+    found = _first_clear(_integrate(inp, cfg), inp, agents, cfg)
+    if found is None and cfg.escape_grid >= 2:
+        found = _first_clear(_integrate(inp, cfg, cfg.escape_grid), inp, agents, cfg)
+    return found
+
+
+def _first_clear(
+    batch: _Batch, inp: RefineInput, agents: AgentKnots, cfg: RefineConfig
+) -> Escape | None:
+    """The first escape of `batch` that `clear_escape` accepts, the straight ones first."""
     t = np.stack([np.cos(batch.heading), np.sin(batch.heading)], axis=-1)
     clear = ~_agent_hits(batch.xy + cfg.ego_center_ahead_m * t, batch.heading, agents, cfg)
     first = np.flatnonzero(clear & ~batch.steers)

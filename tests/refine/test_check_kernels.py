@@ -1,6 +1,7 @@
 """The numba kernels of `refine.checks` at the edges: no agents or segments, boxes that
 exactly touch the ego (no overlap) or a segment (a crossing), NaN forecasts, the first knot,
-and the batched escape tests against the one-plan checks."""
+the batched escape tests against the one-plan checks; and the footprint and slack-settling
+kernels bit for bit against the numpy they replace."""
 
 from __future__ import annotations
 
@@ -10,8 +11,12 @@ import pytest
 from ppad_opt.boxes import rect_corners, sat_overlap_centred
 from refine import RefineConfig
 from refine.agents import AgentKnots
-from refine.checks import agent_overlap, boundary_crossing_knots, ego_footprints
+from refine.checks import agent_overlap, boundary_crossing_knots, ego_footprints, footprint_centres
+from refine.layout import SOFT_ROW_SCALE
+from refine.passes import _settled, settle_slacks
+from refine.problem import RefineProblem, build_problem
 from refine.unavoidable import _agent_hits, _boundary_hits
+from tests.refine import scenes
 
 CFG = RefineConfig()
 K = CFG.num_knots
@@ -93,3 +98,65 @@ def test_the_batched_escape_tests_match_one_plan_at_a_time() -> None:
         fp = rect_corners(centre, L, W, heading)
         expected = [boundary_crossing_knots(fp[e], seg) > 0 for e in range(4)]
         assert _boundary_hits(fp, seg).tolist() == expected
+
+
+def same_bits(a: np.ndarray, b: np.ndarray) -> bool:
+    """Equal shapes and values, NaN where NaN, the same sign of every zero."""
+    return a.shape == b.shape and bool(
+        np.array_equal(a, b, equal_nan=True) and (np.signbit(a) == np.signbit(b)).all()
+    )
+
+
+def test_footprints_are_rect_corners_bit_for_bit() -> None:
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        xy = rng.normal(0.0, 30.0, (K, 2))
+        heading = rng.uniform(-4.0, 4.0, K)
+        heading[rng.integers(0, K, 3)] = [np.nan, 0.0, np.pi]
+        xy[rng.integers(0, K)] = np.nan
+        t = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
+        centre = xy + CFG.ego_center_ahead_m * t
+        assert same_bits(footprint_centres(xy, heading, CFG), centre)
+        assert same_bits(ego_footprints(xy, heading, CFG), rect_corners(centre, L, W, heading))
+
+
+def numpy_settle(prob: RefineProblem, z: np.ndarray) -> tuple[np.ndarray, float]:
+    """What `settle_slacks` and the hard-row check of `check_pass` computed with numpy."""
+    lay = prob.layout
+    z[lay.s_coll] = np.maximum(z[lay.s_coll], 0.0)
+    z[lay.s_bnd] = np.maximum(z[lay.s_bnd], 0.0)
+    az = lay.matvec_A(prob.A_data, z)
+    for family, slack in (("collision", lay.s_coll), ("boundary", lay.s_bnd)):
+        rows = lay.rows[family]
+        if slack.size:
+            short = (prob.l[rows] - az[rows]).reshape(slack.shape[0], -1, slack.shape[1])
+            z[slack] += np.maximum((short / SOFT_ROW_SCALE).max(axis=1), 0.0)
+    hard = np.maximum(np.maximum(prob.l - az, az - prob.u), 0.0)[lay.hard_rows]
+    return az, float(hard.max(initial=0.0)) if np.isfinite(hard).all() else float("inf")
+
+
+@pytest.mark.parametrize("slots", [10, 0])
+def test_settle_slacks_is_the_numpy_bit_for_bit(slots: int) -> None:
+    """A car ahead and curbs both sides (collision and boundary rows active), answers off by
+    up to 1 m, negative and -0.0 slacks, a NaN: the same A z, slacks and hard-row violation."""
+    curbs = np.array([[[-2.0, -10.0], [-2.0, 50.0]], [[2.0, -10.0], [2.0, 50.0]]])
+    inp = scenes.straight(5.0, boundaries_xy=curbs, **scenes.stopped_agent(0.5, 12.0))
+    prob = build_problem(inp, RefineConfig(collision_slots=slots))
+    lay = prob.layout
+    assert np.isfinite(prob.l[lay.rows["boundary"]]).any()
+    assert slots == 0 or np.isfinite(prob.l[lay.rows["collision"]]).any()
+    slacks = np.concatenate([lay.s_coll.ravel(), lay.s_bnd.ravel()])
+    rng = np.random.default_rng(3)
+    for i in range(30):
+        z = rng.normal(0.0, 10.0 ** rng.uniform(-6, 0), lay.n)
+        z[rng.choice(slacks, 5)] = -0.0
+        if i == 0:
+            z[lay.p[0, 3]] = np.nan
+        want_z, got_z = z.copy(), z.copy()
+        want_az, want_worst = numpy_settle(prob, want_z)
+        assert same_bits(settle_slacks(prob, got_z), want_az)
+        assert same_bits(got_z, want_z)
+        got_z = z.copy()
+        got_az, got_worst = _settled(prob, got_z)
+        assert same_bits(got_az, want_az) and same_bits(got_z, want_z)
+        assert got_worst == want_worst == prob.max_hard_row_violation(got_z)

@@ -348,3 +348,53 @@ def test_an_escape_meets_its_own_lateral_rows(own_speed: bool) -> None:
     az = lay.matvec_A(prob.A_data, z)[rows]
     excess = np.maximum(np.maximum(prob.l[rows] - az, az - prob.u[rows]), 0.0).max()
     assert (excess < 1e-9) if own_speed else (excess > 0.1), excess
+
+
+def queue_gap_at_half_throttle(**fields) -> RefineInput:
+    """The ego at rest in a 4 m lane (curbs at x = +-2 m); a car standing 12.25 m ahead (its
+    rear 10 m ahead, 7.46 m from the ego's front) and one forecast to drive at 3 m/s from
+    8 m behind straight through the ego's place. Holding (or braking) is hit from behind
+    after about 1.4 s; full throttle (2.33 m/s^2) covers about 10 m in 3 s and runs into the
+    car ahead; half throttle covers about 5 m (the rear car, 3 t - 5.75 m behind the ego's
+    tail at -1.54 m + 0.58 t^2, never reaches it) and stops short of the car ahead; the curbs
+    leave no room for a swerve at a crawl."""
+    ahead, behind = scenes.stopped_agent(0.0, 12.25), scenes.stopped_agent(0.0, -8.0)
+    behind["agent_xy"] = scenes._xy(0.0, -8.0 + 3.0 * scenes.T_S)[None, None]
+    agents = {key: np.concatenate([np.asarray(ahead[key]), np.asarray(behind[key])])
+              for key in ahead}  # fmt: skip
+    return RefineInput(np.zeros((6, 2)), [0.0, 0.0], [0.0, 0.0], boundaries_xy=LANE_CURBS,
+                       sample_token="queue_gap_at_half_throttle", **agents, **fields)  # fmt: skip
+
+
+def _queue_overlaps(xy: np.ndarray, velocity: np.ndarray, t_s: np.ndarray) -> tuple[int, int]:
+    """Knots where the footprint overlaps the car ahead / the car from behind (independent of
+    `refine.checks`: the rear car's motion, 3 m/s along y, taken off the ego's positions)."""
+    inp = queue_gap_at_half_throttle()
+    behind = xy - np.stack([0.0 * t_s, 3.0 * t_s], axis=1)
+    return (scenes.overlap_knots(xy, velocity, inp, agent=0),
+            scenes.overlap_knots(behind, velocity, inp, agent=1))  # fmt: skip
+
+
+def test_a_gap_only_half_throttle_reaches_is_found_by_the_grid_escapes() -> None:
+    """The named escapes all collide; the grid family's first clear one is straight at half
+    the acceleration limit (the docstring's numbers), so the collision is not unavoidable."""
+    inp = queue_gap_at_half_throttle()
+    agents = agent_knots(inp, CFG)
+    t_s = CFG.knot_dt_s * np.arange(CFG.num_knots)
+    named = dataclasses.replace(CFG, escape_grid=0)
+    for esc in escapes(inp, CFG):  # each hits a car, or steers across a curb
+        fp = ego_footprints(esc.xy, esc.heading, CFG)
+        off_road = esc.steers and boundary_crossing_knots(fp, inp.boundary_segments) > 0
+        assert off_road or sum(_queue_overlaps(esc.xy, esc.velocity, t_s)) > 0, esc.name
+    assert clear_escape(inp, agents, named) is None
+    esc = clear_escape(inp, agents, CFG)
+    assert esc is not None and esc.name.startswith("grid lon +0.50 lat +0.00"), esc
+    assert _queue_overlaps(esc.xy, esc.velocity, t_s) == (0, 0)
+    # without collision rows the QP stays at rest: the named escapes alone call that
+    # unavoidable, the grid calls it the refiner's failure; with them it is avoided
+    rowless = {"collision_slots": 0, "escape_passes": 0}
+    assert Refiner(dataclasses.replace(named, **rowless)).refine(inp).status == STATUS
+    res = Refiner(dataclasses.replace(CFG, **rowless)).refine(inp)
+    assert res.status == "collision not avoided", (res.status, res.pass_statuses)
+    res = Refiner(CFG).refine(inp)
+    assert res.status == "solved" and _queue_overlaps(res.xy, res.velocity_mps, t_s) == (0, 0)
