@@ -1,6 +1,10 @@
 """Kinematic checks of a plan, on the plan densified to 0.1 s (METRICS.md, REFINE.md).
 
-numpy/scipy only: the refine layer imports this module (never import torch here).
+numpy/scipy/numba only: the refine layer imports this module (never import torch here). The
+per-knot loops (held heading, along-heading accelerations, curvature, yaw rate; the checked
+magnitudes, their peaks and violation counts) run in numba kernels, bitwise equal to the numpy
+expressions they replace; `np.arctan2` and the curvature's cube stay in numpy (its SIMD loops
+round differently from the libm calls numba makes), and so does a NaN peak.
 
 Densification (REFINE.md "Densify"): the 6 waypoints at 0.5 s plus the current ego position
 (0, 0) at t = 0 are interpolated per axis by a cubic spline in time with a clamped start
@@ -22,8 +26,10 @@ All positions are in the planning frame (LiDAR_TOP at t0: x right, y forward) [m
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass, fields
 
+import numba
 import numpy as np
 from scipy.interpolate import CubicSpline
 
@@ -129,30 +135,48 @@ def unit_tangents(heading: np.ndarray) -> np.ndarray:
     return t
 
 
-def _held_heading(velocity: np.ndarray, speed: np.ndarray) -> np.ndarray:
-    """(K,) heading of `velocity` (K, 2), held below the heading speed, +y before any."""
-    raw = np.arctan2(velocity[:, 1], velocity[:, 0])
-    moving = speed >= MIN_SPEED_FOR_HEADING_MPS
-    if moving.all():
-        return raw
-    idx = np.where(moving, np.arange(speed.shape[0]), -1)
-    last = np.maximum.accumulate(idx)
-    return np.where(last >= 0, raw[np.maximum(last, 0)], np.pi / 2)
+@numba.njit(cache=True)
+def _along_heading_kernel(
+    velocity: np.ndarray, accel: np.ndarray, speed: np.ndarray, raw: np.ndarray, cube: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(heading [rad], lon_accel, lat_accel [m/s^2], curvature [1/m], yaw_rate [rad/s]), each
+    (K,), from velocity [m/s], accel [m/s^2] (K, 2), speed |v| (K,), raw = atan2(v_y, v_x)
+    (K,) and cube = max(speed, MIN_SPEED_FOR_HEADING_MPS)^3 (K,)."""
+    k = speed.shape[0]
+    heading, lon, lat = np.empty(k), np.empty(k), np.empty(k)
+    curvature, yaw_rate = np.empty(k), np.empty(k)
+    held = math.pi / 2  # +y until the first knot fast enough for a heading
+    for i in range(k):
+        if speed[i] >= MIN_SPEED_FOR_HEADING_MPS:  # False for NaN: the heading is held
+            held = raw[i]
+        heading[i] = held
+        c, s = math.cos(held), math.sin(held)
+        ax, ay = accel[i, 0], accel[i, 1]
+        lon[i] = ax * c + ay * s
+        lat[i] = ay * c - ax * s
+        kappa = 0.0
+        if not speed[i] < MIN_SPEED_FOR_HEADING_MPS:  # NaN speed: NaN curvature
+            kappa = (velocity[i, 0] * ay - velocity[i, 1] * ax) / cube[i]
+        curvature[i] = kappa
+        yaw_rate[i] = kappa * speed[i]
+    return heading, lon, lat, curvature, yaw_rate
 
 
 def _along_heading(
     velocity: np.ndarray, accel: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(speed, heading, lon_accel, lat_accel, curvature), each (K,), of velocities and
-    accelerations (K, 2) (module docstring for the definitions)."""
-    vx, vy, ax, ay = velocity[:, 0], velocity[:, 1], accel[:, 0], accel[:, 1]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(speed, heading, lon_accel, lat_accel, curvature, yaw_rate), each (K,), of velocities and
+    accelerations (K, 2) (module docstring for the definitions).
+
+    Raises ValueError unless both are (K, 2)."""
+    if velocity.ndim != 2 or velocity.shape[1] != 2 or accel.shape != velocity.shape:
+        raise ValueError(
+            f"velocity, accel: expected (K, 2) each, got {velocity.shape}, {accel.shape}"
+        )
+    vx, vy = velocity[:, 0], velocity[:, 1]
     speed = np.hypot(vx, vy)
-    heading = _held_heading(velocity, speed)
-    c, s = np.cos(heading), np.sin(heading)
-    cross = vx * ay - vy * ax
-    curvature = cross / np.maximum(speed, MIN_SPEED_FOR_HEADING_MPS) ** 3
-    curvature[speed < MIN_SPEED_FOR_HEADING_MPS] = 0.0
-    return speed, heading, ax * c + ay * s, ay * c - ax * s, curvature
+    cube = np.maximum(speed, MIN_SPEED_FOR_HEADING_MPS) ** 3
+    return speed, *_along_heading_kernel(velocity, accel, speed, np.arctan2(vy, vx), cube)
 
 
 @functools.lru_cache(maxsize=16)
@@ -200,7 +224,7 @@ def densify(
     t = np.linspace(0.0, n * dt_s, k)
     data = np.vstack([v0[None], plan])  # (T + 1, 2): the spline is linear in (v0, plan)
     xy, vel, acc, jerk = (op @ data for op in _spline_operator(n, float(dt_s), float(knot_dt_s)))
-    speed, heading, lon, lat, curvature = _along_heading(vel, acc)
+    speed, heading, lon, lat, curvature, yaw_rate = _along_heading(vel, acc)
     return DenseTrajectory(
         t=t,
         xy=xy,
@@ -212,7 +236,7 @@ def densify(
         lon_accel=lon,
         lat_accel=lat,
         curvature=curvature,
-        yaw_rate=curvature * speed,
+        yaw_rate=yaw_rate,
     )
 
 
@@ -231,7 +255,7 @@ def dense_from_states(
         jerk[-1] = jerk[-2]
     else:
         jerk[:] = 0.0
-    speed, heading, lon, lat, curvature = _along_heading(velocity, accel)
+    speed, heading, lon, lat, curvature, yaw_rate = _along_heading(velocity, accel)
     return DenseTrajectory(
         t=dt_s * np.arange(k),
         xy=xy,
@@ -243,7 +267,7 @@ def dense_from_states(
         lon_accel=lon,
         lat_accel=lat,
         curvature=curvature,
-        yaw_rate=curvature * speed,
+        yaw_rate=yaw_rate,
     )
 
 
@@ -272,19 +296,50 @@ class KinematicReport:
         return any(n > 0 for n in self.violating_knots.values())
 
 
+@numba.njit(cache=True)
+def _magnitudes(
+    speed: np.ndarray,
+    lon: np.ndarray,
+    lat: np.ndarray,
+    jerk: np.ndarray,
+    curvature: np.ndarray,
+    yaw_rate: np.ndarray,
+) -> np.ndarray:
+    """(7, K) magnitudes in `KINEMATIC_QUANTITIES` order of a trajectory's speed, lon / lat
+    accel, curvature, yaw rate (K,) and jerk (K, 2), in their units; NaN stays NaN."""
+    values = np.empty((7, speed.shape[0]))
+    for i in range(speed.shape[0]):
+        a = lon[i]
+        values[0, i] = speed[i]
+        values[1, i] = a if a > 0.0 or a != a else 0.0  # np.maximum(a, 0.0)
+        values[2, i] = -a if -a > 0.0 or a != a else 0.0
+        values[3, i] = abs(lat[i])
+        values[4, i] = math.hypot(jerk[i, 0], jerk[i, 1])
+        values[5, i] = abs(curvature[i])
+        values[6, i] = abs(yaw_rate[i])
+    return values
+
+
+@numba.njit(cache=True)
+def _peaks(values: np.ndarray, bound: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(peak, over), each (Q,), of magnitudes (Q, K): the largest (0 for K = 0; a NaN when any
+    is NaN) and how many are strictly above bound (Q,)."""
+    q, k = values.shape
+    peak, over = np.zeros(q), np.zeros(q, dtype=np.int64)
+    for j in range(q):
+        for i in range(k):
+            v = values[j, i]
+            over[j] += v > bound[j]
+            if not (peak[j] > v or peak[j] != peak[j]):  # NaN sticks
+                peak[j] = v
+    return peak, over
+
+
 def _value_rows(dense: DenseTrajectory) -> np.ndarray:
     """(7, K) the magnitudes `check_kinematics` compares, in `KINEMATIC_QUANTITIES` order."""
-    lon = dense.lon_accel
-    values = np.empty((7, lon.shape[0]))
-    values[0] = dense.speed
-    np.maximum(lon, 0.0, out=values[1])
-    np.negative(lon, out=values[2])
-    np.maximum(values[2], 0.0, out=values[2])
-    np.abs(dense.lat_accel, out=values[3])
-    np.hypot(dense.jerk[:, 0], dense.jerk[:, 1], out=values[4])
-    np.abs(dense.curvature, out=values[5])
-    np.abs(dense.yaw_rate, out=values[6])
-    return values
+    return _magnitudes(
+        dense.speed, dense.lon_accel, dense.lat_accel, dense.jerk, dense.curvature, dense.yaw_rate
+    )
 
 
 def kinematic_values(dense: DenseTrajectory) -> dict[str, np.ndarray]:
@@ -295,11 +350,13 @@ def kinematic_values(dense: DenseTrajectory) -> dict[str, np.ndarray]:
 def check_kinematics(dense: DenseTrajectory, limits: KinematicLimits) -> KinematicReport:
     """Compare every quantity of `dense` with `limits` (strictly greater = violation)."""
     lim = limits.as_dict()
-    values = _value_rows(dense)  # (7, K)
     bound = np.array([lim[q] for q in KINEMATIC_QUANTITIES])
-    peak = values.max(axis=1, initial=0.0)
-    over = (values > bound[:, None]).sum(axis=1)
-    max_value = dict(zip(KINEMATIC_QUANTITIES, peak.tolist(), strict=True))
+    values = _value_rows(dense)  # (7, K)
+    peak, over = _peaks(values, bound)
+    peaks = peak.tolist()
+    if any(map(math.isnan, peaks)):  # numpy's SIMD max picks the NaN's sign: keep its NaNs
+        peaks = values.max(axis=1, initial=0.0).tolist()
+    max_value = dict(zip(KINEMATIC_QUANTITIES, peaks, strict=True))
     return KinematicReport(
         max_value=max_value,
         limit=lim,

@@ -128,6 +128,8 @@ def test_kinematics_module_does_not_import_torch():
         "__future__",
         "dataclasses",
         "functools",
+        "math",
+        "numba",
         "numpy",
         "scipy",
     }
