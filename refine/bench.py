@@ -15,7 +15,8 @@ qpsolvers solver, and ipopt (`IpoptQpReference`, tol 1e-10), timed the same way;
 gap of the Refiner's answer to the ipopt optimum; hard-row and kinematic violations, and
 predicted-agent collisions (SAT at the knots and python-fcl, discrete and continuous), before
 and after. Optionally the `nlp` backend on the first `nlp_samples` samples.
-Timings are perf_counter wall time in this process; pass `cpu` to pin it to one core.
+Timings are perf_counter wall time in this process (`cpu` pins it to one core), after one
+untimed refine: the numba kernels load on their first call (compile first on a fresh install).
 
 Costs are compared on one scale, the full cost 0.5 z'Pz + q'z + cost_constant (what
 `RefineResult.objective` reports; `QpSolve.objective` excludes the constant, so it is added
@@ -33,6 +34,7 @@ import time
 from collections import Counter
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -107,11 +109,6 @@ def _pinned(cpu: int | None) -> Iterator[None]:
         os.sched_setaffinity(0, before)
 
 
-def _knots_xy(problem: RefineProblem, z: np.ndarray) -> np.ndarray:
-    """(K, 2) [m] knot positions of a QP solution z (n,)."""
-    return np.asarray(z[problem.layout.p].T, dtype=np.float64)
-
-
 def _xy_gap(a: np.ndarray, b: np.ndarray) -> float:
     """[m] largest distance between two (K, 2) trajectories (NaN if either is not finite)."""
     if a.shape != b.shape or not (np.isfinite(a).all() and np.isfinite(b).all()):
@@ -121,7 +118,9 @@ def _xy_gap(a: np.ndarray, b: np.ndarray) -> float:
 
 def _solver_run(qs: QpSolve, problem: RefineProblem, result: RefineResult) -> SolverRun:
     """A `QpSolve` as a `SolverRun` (objective on the full-cost scale of the Refiner)."""
-    gap = _xy_gap(_knots_xy(problem, qs.z), result.xy) if qs.found and result.found else math.nan
+    gap = math.nan
+    if qs.found and result.found:  # the answer's knot positions (K, 2) [m] against the Refiner's
+        gap = _xy_gap(np.asarray(qs.z[problem.layout.p].T, dtype=np.float64), result.xy)
     return SolverRun(
         name=BARE_OSQP if qs.solver == "osqp" else qs.solver,
         ms=1e3 * qs.solve_time_s,
@@ -266,12 +265,16 @@ def run_refine_bench(
     t0 = time.perf_counter()
     rows = []
     with _pinned(cpu):
+        t1 = time.perf_counter()
+        refiner.refine(inputs[0])  # the untimed warm-up (module docstring)
+        first_s = time.perf_counter() - t1
         bar = tqdm(inputs, desc="bench refine", unit="sample", disable=not progress)
         for i, inp in enumerate(bar):
             rows.append(_bench_sample(inp, refiner, names, ipopt, nlp if i < nlp_samples else None))
     wall = time.perf_counter() - t0
     distinct = len({inp.sample_token.split("#")[0] for inp in inputs})
-    result = RefineBenchResult(_summarise(rows, names, distinct, cpu, wall), tuple(rows), cfg)
+    summary = replace(_summarise(rows, names, distinct, cpu, wall), first_refine_s=first_s)
+    result = RefineBenchResult(summary, tuple(rows), cfg)
     if out_dir is not None:
         write_refine_bench(result, out_dir)
     return result

@@ -100,7 +100,8 @@ def format_refine_bench(result: RefineBenchResult) -> str:
         f"GT-future plans), {cpu}, scp_passes {cfg.scp_passes}, eps {cfg.eps_abs:g} abs / "
         f"{cfg.eps_rel:g} rel, "
         f"polishing {'on' if cfg.polishing else 'off'}, OSQP cap {cfg.max_iter} iterations then "
-        f"{cfg.stall_solver}; {s.wall_s:.1f} s wall",
+        f"{cfg.stall_solver}; {s.wall_s:.1f} s wall; first refine (numba kernels load) "
+        f"{1e3 * s.first_refine_s:.0f} ms, untimed",
         "",
         f"{'solver (on the final QP of each sample)':<40}{'samples':>8}{'median ms':>11}"
         f"{'p95 ms':>9}{'found':>8}",

@@ -196,6 +196,7 @@ class RefineBenchSummary:
     checks: tuple[TargetCheck, ...]
     cpu: int | None
     wall_s: float
+    first_refine_s: float = 0.0  # [s] the untimed warm-up refine (numba kernels load)
 
     def timing(self, name: str) -> TimingStats | None:
         """The timing row `name`, None when that solver did not run."""
