@@ -28,10 +28,10 @@ Per sample (REFINE.md, research §2.6):
    "collision unavoidable"; up to cfg.escape_passes more passes start from the first clear
    escape (or, with none clear and no feasible pass, from the brake): linearised along it at
    its own speeds (trust region around it, every overlapped pair slotted first), then around
-   each answer that still breaks a limit, tightened where it failed. The first feasible
-   answer is taken when it ranks better (or when there was none), and an answer that still
-   overlaps with an escape clear reads "collision not avoided" (`result.accepted_status`),
-   never a clean "solved".
+   each answer that still breaks a limit (tightened where it failed) or, from a clear
+   escape, still overlaps. A feasible answer is taken when it ranks better (or when there was
+   none), and an answer that still overlaps with an escape clear reads "collision not
+   avoided" (`result.accepted_status`), never a clean "solved".
 
 The learned plan's own checks (`violations_before`) are not computed on the solve's path
 (`result.LazyReport`) unless a "solved inaccurate" post-check needs them.
