@@ -62,20 +62,6 @@ def _argmax4(v: np.ndarray) -> int:
 
 
 @numba.njit(cache=True)
-def _argmin4(v: np.ndarray) -> int:
-    """Index of the smallest of v (4,), the first one on ties or NaN (as `np.argmin`)."""
-    best, low = 0, v[0]
-    if math.isnan(low):
-        return 0
-    for f in range(1, 4):
-        if not v[f] >= low:
-            best, low = f, v[f]
-            if math.isnan(low):
-                break
-    return best
-
-
-@numba.njit(cache=True)
 def _overlap_faces(
     sep: np.ndarray,
     best: np.ndarray,
@@ -115,7 +101,7 @@ def _overlap_faces(
         for f in range(4):  # never through the agent; another side only within swerve_max
             if f == entry ^ 1 or (worst[f] > swerve_max and f != entry):
                 total[f] = np.inf
-    chosen = _argmin4(total)
+    chosen = _argmax4(-total)  # the least total penetration (np.argmin)
     yielding = last >= 0 and chosen == entry  # the later knots stay on the entry side too
     for j in range(k):
         if overlap[j]:
