@@ -120,7 +120,7 @@ def _collision_kernel(
     slot_mode: np.ndarray,
     xy: np.ndarray,
     tangent: np.ndarray,
-    params: tuple[float, float, float, float, float, float, float],
+    params: tuple[float, float, float, float, float, float, float, float],
     block: np.ndarray,
     low: np.ndarray,
     up: np.ndarray,
@@ -131,11 +131,11 @@ def _collision_kernel(
     center (A, M, K, 2) [m], yaw (A, M, K) [rad], half_lw (A, 2) [m], valid (A, M, K) bool:
     the agent boxes; slot_agent / slot_mode (S,) int (-1: empty); xy (K, 2) [m] and tangent
     (K, 2) the linearisation; params: ahead, ego half diagonal, activation radius, ego half
-    length / width, margin, swerve_max [m]. Writes block (S (K-1), 3) the row entries,
-    low / up (S (K-1),) the bounds and active (S, K) bool (all False on entry).
+    length / width, margin, swerve_max [m], the soft rows' scale. Writes block (S (K-1), 3)
+    the row entries, low / up (S (K-1),) the bounds and active (S, K) bool (all False on
+    entry).
     """
-    ahead, half_diag, radius, hl, hw, margin, swerve = params
-    sc = SOFT_ROW_SCALE
+    ahead, half_diag, radius, hl, hw, margin, swerve, sc = params
     s, k = active.shape
     block[:, 0], block[:, 1], block[:, 2] = sc, 0.0, sc
     low[:], up[:] = -np.inf, np.inf
@@ -224,6 +224,7 @@ def fill_collision_rows(
         0.5 * cfg.ego_width_m,
         cfg.collision_margin_m,
         cfg.swerve_max_m,
+        SOFT_ROW_SCALE,  # an argument: numba's cache would keep another module's global
     )
     _collision_kernel(
         agents.center,
