@@ -39,8 +39,10 @@ scp_passes: 8 # [-] 1..8 QP solves, re-linearised around the last solution (acce
 stop_freeze_speed_mps: 1.5 # [m/s] passes >= 2: the final knots slower than this keep one heading (a stopping car moves straight; at low speed kappa = a_lat / v^2)
 scp_speed_factor: 0.7 # [-] passes >= 2 bound lateral rows at this fraction of min(previous answer's, learned plan's) speed: curvature = a_lat / v^2 if it brakes further
 trust_region_m: 2.0 # [m] |p_k - p_lin_k| per axis on passes after the first
-escape_passes: 3 # [-] an answer that still overlaps an agent gets up to this many more passes from the first collision-free escape of the ego (refine/unavoidable.py; the brake when none is clear and no pass met the limits), each around the previous answer while that breaks a limit or collides; 0: none
+escape_passes: 6 # [-] an answer that still overlaps an agent gets up to this many more passes from the first collision-free escape of the ego (refine/unavoidable.py; the brake when none is clear and no pass met the limits), each around the previous answer while that breaks a limit or collides; 0: none
 escape_grid: 9 # [-] points per axis of the grid escapes tried when none of the named ones is clear (refine/unavoidable.py: 5 n^2 escapes); 0: the named ones only
+escape_grid_fine: 0 # [-] the same for a finer grid tried when that one has none clear either (2205 escapes at 21); 0: none
+clear_margin_m: 0.2 # [m] the margin of the hard collision rows of an escape pass linearised around a collision-free answer (problem.Linearisation.hard_clear)
 backend: osqp # "osqp" (persistent OSQP, the fast path) | "qpsolvers" | "nlp"
 fcl_report: false # python-fcl discrete + continuous checks of the learned and the returned trajectory in the violation reports (slow: for reports, not the timed path)
 qp_solver: osqp # qpsolvers backend: any name in qpsolvers.available_solvers

@@ -80,11 +80,14 @@ def _overlaps(
     checked: np.ndarray,
     ego: tuple[float, float, float],
     first_knot: int,
+    first_hit: bool,
     knots: np.ndarray,
     depth: np.ndarray,
     pairs: np.ndarray,
 ) -> None:
-    """Agent overlap of E footprints (`agent_overlap`) at knots first_knot..K-1.
+    """Agent overlap of E footprints (`agent_overlap`) at knots first_knot..K-1; first_hit:
+    a footprint sequence stops being tested at its first overlap (knots 0 or 1: whether it
+    overlaps at all, the escapes' test).
 
     centre (E, K, 2) [m], heading (E, K) [rad]: the footprints; a_centre (A, M, K, 2) [m],
     a_yaw (A, M, K) [rad], a_half (A, 2) [m] half length / width, a_radius (A,) [m], checked
@@ -115,6 +118,8 @@ def _overlaps(
                 if not ox * ox + oy * oy < reach2:
                     continue
                 for e in range(n_e):
+                    if first_hit and knots[e]:
+                        continue
                     dx, dy = px - centre[e, k, 0], py - centre[e, k, 1]
                     if not dx * dx + dy * dy < reach2:
                         continue
@@ -128,17 +133,23 @@ def _overlaps(
 
 
 def _overlap_batch(
-    centre: np.ndarray, heading: np.ndarray, agents: AgentKnots, cfg: RefineConfig, first_knot: int
+    centre: np.ndarray,
+    heading: np.ndarray,
+    agents: AgentKnots,
+    cfg: RefineConfig,
+    first_knot: int,
+    first_hit: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """`_overlaps` of footprints with centres (E, K, 2) [m] and headings (E, K) [rad] against
     `agents`, at knots first_knot..K-1 (as a slice's start): (E,) knots, (E,) depth [m],
-    (A, M) pairs."""
+    (A, M) pairs (first_hit: each sequence up to its first overlap only)."""
     e, k = heading.shape
     knots, depth = np.zeros(e, np.int64), np.zeros(e)
     pairs = np.zeros(agents.valid.shape[:2], dtype=bool)
     ego = (0.5 * cfg.ego_length_m, 0.5 * cfg.ego_width_m, cfg.ego_half_diagonal_m)
     _overlaps(centre, heading, agents.center, agents.yaw, agents.half_lw, agents.radius,
-              agents.checked, ego, len(range(k)[:first_knot]), knots, depth, pairs)  # fmt: skip
+              agents.checked, ego, len(range(k)[:first_knot]), first_hit, knots, depth,
+              pairs)  # fmt: skip
     return knots, depth, pairs
 
 

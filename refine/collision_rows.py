@@ -24,6 +24,13 @@ yields, the later knots that are already past the agent (best face opposite the 
 keep the entry face as well. An agent
 overlapping from the start (on top of the ego) gets the face of least total penetration.
 
+Keep-clear rows (`keep`, a linearisation that overlaps no agent: a clear escape, or an
+answer of a pass from one): eight faces, the agent's four and the ego's own +t, -t, +n, -n
+(projections: t . (p + ahead t - c) against hl + margin + the box's reach on t), so the
+separating axis the check found is among them; each knot takes its best face, and a row
+never asks for more than the linearisation's own clearance (sep < 0 only from the margin:
+h . p_k >= h . p_lin then), so the linearisation meets every row.
+
 Rows are active where the box exists and its bounding circle comes within
 `activation_radius_m` of the ego's; inactive rows keep their entries and get l = -inf.
 The loops over slots, knots and faces run in one numba kernel (`_collision_kernel`).
@@ -48,12 +55,12 @@ _FACE_W = np.array([0.0, 0.0, 1.0, -1.0])  # ... and on w
 
 
 @numba.njit(cache=True)
-def _argmax4(v: np.ndarray) -> int:
-    """Index of the largest of v (4,), the first one on ties or NaN (as `np.argmax`)."""
+def _argmax(v: np.ndarray, n: int) -> int:
+    """Index of the largest of v[:n], the first one on ties or NaN (as `np.argmax`)."""
     best, top = 0, v[0]
     if math.isnan(top):
         return 0
-    for f in range(1, 4):
+    for f in range(1, n):
         if not v[f] <= top:
             best, top = f, v[f]
             if math.isnan(top):
@@ -101,7 +108,7 @@ def _overlap_faces(
         for f in range(4):  # never through the agent; another side only within swerve_max
             if f == entry ^ 1 or (worst[f] > swerve_max and f != entry):
                 total[f] = np.inf
-    chosen = _argmax4(-total)  # the least total penetration (np.argmin)
+    chosen = _argmax(-total, 4)  # the least total penetration (np.argmin)
     yielding = last >= 0 and chosen == entry  # the later knots stay on the entry side too
     for j in range(k):
         if overlap[j]:
@@ -121,6 +128,7 @@ def _collision_kernel(
     xy: np.ndarray,
     tangent: np.ndarray,
     params: tuple[float, float, float, float, float, float, float, float],
+    keep: bool,
     block: np.ndarray,
     low: np.ndarray,
     up: np.ndarray,
@@ -141,7 +149,8 @@ def _collision_kernel(
     low[:], up[:] = -np.inf, np.inf
     if center.shape[0] == 0:
         return
-    sep = np.empty((k, 4))
+    n_face = 8 if keep else 4
+    sep = np.empty((k, 8))
     best = np.empty(k, np.int64)
     face = np.empty(k, np.int64)
     over = np.zeros(k, np.bool_)
@@ -180,18 +189,34 @@ def _collision_kernel(
             reach_w = ew + margin + hl * asd + hw * acd
             sep[j, 0], sep[j, 1] = along - reach_u, -along - reach_u
             sep[j, 2], sep[j, 3] = across - reach_w, -across - reach_w
-            best[j] = _argmax4(sep[j])
+            if keep:  # the ego's own faces: +t, -t, +n, -n
+                fwd, side = ct * rx + st * ry + ahead, ct * ry - st * rx
+                reach_t = hl + margin + el * acd + ew * asd
+                reach_n = hw + margin + el * asd + ew * acd
+                sep[j, 4], sep[j, 5] = fwd - reach_t, -fwd - reach_t
+                sep[j, 6], sep[j, 7] = side - reach_n, -side - reach_n
+            best[j] = _argmax(sep[j], n_face)
             over[j] = ok[j] and sep[j, best[j]] < 0
-        _overlap_faces(sep, best, ok, over, swerve, face)
+        if keep:
+            face[:] = best
+        else:
+            _overlap_faces(sep, best, ok, over, swerve, face)
         for j in range(1, k):
             if not active[i, j]:
                 continue
             f = face[j]
-            hx = _FACE_U[f] * ca[j] - _FACE_W[f] * sa[j]  # the chosen face's normal
-            hy = _FACE_U[f] * sa[j] + _FACE_W[f] * ca[j]
+            if f < 4:  # the chosen face's normal: the agent's ...
+                hx = _FACE_U[f] * ca[j] - _FACE_W[f] * sa[j]
+                hy = _FACE_U[f] * sa[j] + _FACE_W[f] * ca[j]
+            else:  # ... or the ego's
+                hx = _FACE_U[f - 4] * tangent[j, 0] - _FACE_W[f - 4] * tangent[j, 1]
+                hy = _FACE_U[f - 4] * tangent[j, 1] + _FACE_W[f - 4] * tangent[j, 0]
             row = i * (k - 1) + j - 1
             block[row, 0], block[row, 1] = sc * hx, sc * hy
-            low[row] = sc * (hx * xy[j, 0] + hy * xy[j, 1] - sep[j, f])  # h . p_lin - sep
+            clearance = sep[j, f]  # by how much p_lin clears the row
+            if keep:  # never more than p_lin has
+                clearance = max(clearance, 0.0)
+            low[row] = sc * (hx * xy[j, 0] + hy * xy[j, 1] - clearance)  # h . p_lin - sep
 
 
 def fill_collision_rows(
@@ -206,6 +231,8 @@ def fill_collision_rows(
     heading: np.ndarray,
     cfg: RefineConfig,
     tangent: np.ndarray | None = None,
+    keep: bool = False,
+    margin: float | None = None,
 ) -> np.ndarray:
     """Fill the collision rows (module docstring); returns (S, K) bool active rows (k >= 1).
 
@@ -222,7 +249,7 @@ def fill_collision_rows(
         cfg.activation_radius_m,
         0.5 * cfg.ego_length_m,
         0.5 * cfg.ego_width_m,
-        cfg.collision_margin_m,
+        cfg.collision_margin_m if margin is None else margin,
         cfg.swerve_max_m,
         SOFT_ROW_SCALE,  # an argument: numba's cache would keep another module's global
     )
@@ -236,6 +263,7 @@ def fill_collision_rows(
         xy_lin,
         tangent,
         params,
+        keep,
         layout.A_block(coo, "collision"),
         l[rows],
         u[rows],

@@ -86,12 +86,16 @@ class RefineConfig:
     scp_speed_factor: float = 0.7  # [-] passes >= 2 bound lateral rows at this fraction of
     # min(previous answer's, learned plan's) speed: curvature = a_lat / v^2 if it brakes further
     trust_region_m: float = 2.0  # [m] |p_k - p_lin_k| per axis on passes after the first
-    escape_passes: int = 3  # [-] an answer that still overlaps an agent gets up to this many
+    escape_passes: int = 6  # [-] an answer that still overlaps an agent gets up to this many
     # more passes from the first collision-free escape of the ego (`refine/unavoidable.py`;
     # the brake when none is clear and no pass met the limits), each around the previous
     # answer while that breaks a limit or collides; 0: none
     escape_grid: int = 9  # [-] points per axis of the grid escapes tried when none of the
     # named ones is clear (`refine/unavoidable.py`: 5 n^2 escapes); 0: the named ones only
+    escape_grid_fine: int = 0  # [-] the same for a finer grid tried when that one has none
+    # clear either (2205 escapes at 21); 0: none
+    clear_margin_m: float = 0.2  # [m] the margin of the hard collision rows of an escape pass
+    # linearised around a collision-free answer (`problem.Linearisation.hard_clear`)
 
     # --- backend
     backend: str = "osqp"  # "osqp" (persistent OSQP, the fast path) | "qpsolvers" | "nlp"
@@ -155,6 +159,7 @@ class RefineConfig:
             "w_slack_linear",
             "stop_freeze_speed_mps",
             "collision_margin_m",
+            "clear_margin_m",
             "swerve_max_m",
             "boundary_margin_m",
             "boundary_activation_m",
@@ -174,6 +179,7 @@ class RefineConfig:
             ("collision_slots", 0),
             ("escape_passes", 0),
             ("escape_grid", 0),
+            ("escape_grid_fine", 0),
             ("boundary_rows_per_side", 1),
             ("max_iter", 1),
             ("osqp_adaptive_rho_interval", 1),

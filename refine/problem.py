@@ -59,7 +59,13 @@ class Linearisation:
     of a pass the cone made infeasible); priority: optional (A, M)
     bool, the (agent, mode) pairs the previous answer overlaps: they get collision slots
     first; own_speed: the lateral rows are bounded at the linearisation's own speed even with
-    the trust region on (an escape, whose speeds already meet the limits: `unavoidable`).
+    the trust region on (an escape, whose speeds already meet the limits: `unavoidable`);
+    keep_clear: the linearisation overlaps no agent box (a clear escape, or an answer of a
+    pass from one), so its collision rows take each knot's best of eight faces (the agent's
+    and the ego's: the separating axes of the check) and never ask for more clearance than
+    the linearisation has (it meets them); hard_clear: moreover the collision rows are hard
+    (no slack) with cfg.clear_margin_m (around a QP answer, which meets the dynamics rows; an
+    escape integrated in speed and heading misses them by a few cm/s).
     """
 
     xy: np.ndarray
@@ -70,6 +76,8 @@ class Linearisation:
     heading_cone: bool = True
     priority: np.ndarray | None = None
     own_speed: bool = False
+    keep_clear: bool = False
+    hard_clear: bool = False
 
 
 @dataclass(frozen=True)
@@ -301,7 +309,11 @@ def relinearise(prep: PreparedSample, linearisation: Linearisation | None = None
         heading,
         cfg,
         tangent,
+        linearisation.keep_clear,
+        cfg.clear_margin_m if linearisation.hard_clear else None,
     )
+    if linearisation.hard_clear:  # the collision rows are hard: s_coll <= 0
+        u[layout.rows["slack"].start : layout.rows["slack"].start + layout.s_coll.size] = 0.0
     bnd = fill_boundary_rows(
         coo, l, u, layout, inp.boundary_segments, linearisation.xy, heading, cfg, tangent
     )

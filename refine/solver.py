@@ -29,9 +29,12 @@ Per sample (REFINE.md, research §2.6):
    escape (or, with none clear and no feasible pass, from the brake): linearised along it at
    its own speeds (trust region around it, every overlapped pair slotted first), then around
    each answer that still breaks a limit (tightened where it failed) or, from a clear
-   escape, still overlaps. A feasible answer is taken when it ranks better (or when there was
-   none), and an answer that still overlaps with an escape clear reads "collision not
-   avoided" (`result.accepted_status`), never a clean "solved".
+   escape, still overlaps. Around a clear escape, and around an answer that overlaps no
+   agent, the collision rows keep it clear (`Linearisation.keep_clear`: the check's
+   separating axes, never more clearance than it has; hard, except once more with slacks
+   when that pass is rejected). A feasible answer is taken when it ranks better (or when
+   there was none), and an answer that still overlaps with an escape clear reads "collision
+   not avoided" (`result.accepted_status`), never a clean "solved".
 
 The learned plan's own checks (`violations_before`) are not computed on the solve's path
 (`result.LazyReport`) unless a "solved inaccurate" post-check needs them.
@@ -212,10 +215,11 @@ class Refiner:
                 seen = priority if chosen is None else chosen.report.colliding_pairs
                 if priority is not None and seen is not None:
                     seen = priority | seen
+                clear = escape is not None  # then its rows keep it clear (hard, soft on retry)
                 lin = Linearisation(start.xy, start.velocity, True, lat, lon, priority=seen,
-                                    own_speed=True)  # fmt: skip
+                                    own_speed=True, keep_clear=clear, hard_clear=clear)  # fmt: skip
                 chosen, iters = self._escape_passes(prep, lin, before, times, chosen, statuses,
-                                                    clear=escape is not None)  # fmt: skip
+                                                    clear=clear)  # fmt: skip
                 iterations += iters
         build_s += times[0]
         solve_s = times[1]
@@ -228,19 +232,9 @@ class Refiner:
                              for q in kin.excess if kin.violating_knots[q])  # fmt: skip
             reason = f"kinematic re-check failed after {len(statuses)} passes: {where}{over}"
         if chosen is None:
-            return self._fallback(
-                inp,
-                prep.reference,
-                statuses[-1],
-                reason or "not accepted",
-                before.get(),
-                tuple(statuses),
-                len(statuses),
-                iterations,
-                build_s,
-                solve_s,
-                last_prob,
-            )
+            return self._fallback(inp, prep.reference, statuses[-1], reason or "not accepted",
+                                  before.get(), tuple(statuses), len(statuses), iterations,
+                                  build_s, solve_s, last_prob)  # fmt: skip
         return self._result(inp, chosen, before, tuple(statuses), iterations, build_s, solve_s,
                             unavoidable)  # fmt: skip
 
@@ -258,16 +252,18 @@ class Refiner:
         next one around the previous answer (tightened where it broke a limit, the pairs it
         overlapped slotted first) until one meets every limit and, from a clear escape
         (`clear`), overlaps no agent; a feasible answer replaces `chosen` when it ranks better
-        (or when nothing was chosen). Returns (the pass to return, the iterations spent);
-        appends the statuses."""
+        (or when nothing was chosen). Returns (the pass to return, its iterations)."""
         cfg, iterations = self.cfg, 0
         priority = lin.priority
         for _ in range(cfg.escape_passes):
             _, step, _, status, iters, _ = self._pass(prep, lin, before, times)
             statuses.append(status)
             iterations += iters
-            if step is None:
-                break
+            if step is None:  # hard rows: an escape may miss the dynamics rows by a few cm/s
+                if not lin.hard_clear:
+                    break
+                lin = replace(lin, hard_clear=False)  # once more with slacks
+                continue
             self._cold = False
             if step.feasible and (chosen is None or step.rank < chosen.rank):
                 chosen = step
@@ -280,8 +276,10 @@ class Refiner:
             hit = step.report.colliding_pairs
             if hit is not None:
                 priority = hit if priority is None else priority | hit
+            free = not step.report.collides  # an answer clear of the agents stays clear
             lin = Linearisation(step.dense.xy, step.dense.velocity, True, lat, lon,
-                                priority=priority)  # fmt: skip
+                                priority=priority, own_speed=free, keep_clear=free,
+                                hard_clear=free)  # fmt: skip
         return chosen, iterations
 
     # ------------------------------------------------------------------ results

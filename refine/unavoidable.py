@@ -42,8 +42,10 @@ knot_dt_s. The agent and boundary tests are `refine.checks.agent_overlap` (first
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from ppad_opt.boxes import rect_corners
@@ -134,45 +136,25 @@ def _targets(grid: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[s
     return (*out, names)
 
 
-@dataclass(frozen=True)
-class _Limits:
-    """The QP rows' limits (cfg.limits times 1 - cfg.row_margin) as (E,) arrays: numpy is
-    about twice as fast on two small arrays as on an array and a float. dec: -max_decel,
-    acc: max_accel, lat: max_lat_accel [m/s^2]; kappa [1/m]; yaw [rad/s]; step: the most a
-    may change in a knot interval, max_jerk dt [m/s^2]; release: twice the jerk a release
-    of a_lon assumes [m/s^3]; cap: the speed cap (max_speed, or v_0 above it) [m/s]."""
+_Lim = tuple[float, float, float, float, float, float, float, float]
 
-    dec: np.ndarray
-    acc: np.ndarray
-    lat: np.ndarray
-    kappa: np.ndarray
-    yaw: np.ndarray
-    step: np.ndarray
-    release: np.ndarray
-    cap: np.ndarray
 
-    @classmethod
-    def of(cls, cfg: RefineConfig, e: int, speed0: float) -> _Limits:
-        """The limits of `cfg` for E escapes from speed speed0 [m/s]."""
-        lim, scale = cfg.limits, 1.0 - cfg.row_margin
-
-        def full(value: float) -> np.ndarray:
-            return np.full(e, value)
-
-        return cls(
-            dec=full(-scale * lim.max_decel_mps2),
-            acc=full(scale * lim.max_accel_mps2),
-            lat=full(scale * lim.max_lat_accel_mps2),
-            kappa=full(scale * lim.max_curvature_per_m),
-            yaw=full(scale * lim.max_yaw_rate_rps),
-            step=full(scale * lim.max_jerk_mps3 * cfg.knot_dt_s),
-            release=full(2.0 * _RELEASE_JERK_SHARE * scale * lim.max_jerk_mps3),
-            cap=full(max(scale * lim.max_speed_mps, speed0)),
-        )
-
-    def lat_bound(self, speed: np.ndarray) -> np.ndarray:
-        """(E,) [m/s^2] min(max_lat_accel, max_curvature v^2, max_yaw_rate v) at speeds (E,)."""
-        return np.minimum(np.minimum(self.kappa * speed, self.yaw) * speed, self.lat)
+def _limits(cfg: RefineConfig, speed0: float) -> _Lim:
+    """The QP rows' limits (cfg.limits times 1 - cfg.row_margin) from speed speed0 [m/s]:
+    (-max_decel, max_accel, max_lat_accel [m/s^2], max_curvature [1/m], max_yaw_rate
+    [rad/s], the most a may change in a knot interval max_jerk dt [m/s^2], twice the jerk a
+    release of a_lon assumes [m/s^3], the speed cap (max_speed, or v_0 above it) [m/s])."""
+    lim, scale = cfg.limits, 1.0 - cfg.row_margin
+    return (
+        -scale * lim.max_decel_mps2,
+        scale * lim.max_accel_mps2,
+        scale * lim.max_lat_accel_mps2,
+        scale * lim.max_curvature_per_m,
+        scale * lim.max_yaw_rate_rps,
+        scale * lim.max_jerk_mps3 * cfg.knot_dt_s,
+        2.0 * _RELEASE_JERK_SHARE * scale * lim.max_jerk_mps3,
+        max(scale * lim.max_speed_mps, speed0),
+    )
 
 
 def _integrate(inp: RefineInput, cfg: RefineConfig, grid: int = 0) -> _Batch:
@@ -183,8 +165,8 @@ def _integrate(inp: RefineInput, cfg: RefineConfig, grid: int = 0) -> _Batch:
     s0 = float(np.hypot(v0[0], v0[1]))
     th0 = float(held_heading(v0[None], np.array([np.pi / 2]))[0])
     a0 = initial_accel(inp, cfg)
-    lim = _Limits.of(cfg, share.shape[0], s0)
-    lon_target = np.where(share < 0, -share * lim.dec, share * lim.acc)
+    lim = _limits(cfg, s0)
+    lon_target = np.where(share < 0, -share * lim[0], share * lim[1])
     side_k = np.where(cfg.knot_dt_s * np.arange(cfg.num_knots)[:, None] < until, side, 0.0)
     lon0 = a0[0] * np.cos(th0) + a0[1] * np.sin(th0)
     lat0 = a0[1] * np.cos(th0) - a0[0] * np.sin(th0)
@@ -197,11 +179,19 @@ def _integrate(inp: RefineInput, cfg: RefineConfig, grid: int = 0) -> _Batch:
     accel[0] = a0
     vel = np.stack([speed * np.cos(heading), speed * np.sin(heading)], axis=-1)
     vel[0] = v0
-    xy = _positions(speed, heading, lon, float(lim.cap[0]), cfg.knot_dt_s)
+    xy = _positions(speed, heading, lon, lim[7], cfg.knot_dt_s)
     return _Batch(tuple(names[i] for i in keep), side[keep] != 0, xy.swapaxes(0, 1),
                   vel.swapaxes(0, 1), accel.swapaxes(0, 1), _held(vel, th0).T)  # fmt: skip
 
 
+@numba.njit(cache=True)
+def _lat_bound(speed: float, lim: _Lim) -> float:
+    """[m/s^2] min(max_lat_accel, max_curvature v^2, max_yaw_rate v) at speed [m/s]; lim as
+    in `_knots`."""
+    return min(min(lim[3] * speed, lim[4]) * speed, lim[2])
+
+
+@numba.njit(cache=True)
 def _knots(
     s0: float,
     th0: float,
@@ -209,45 +199,45 @@ def _knots(
     lat0: float,
     lon_target: np.ndarray,
     side_k: np.ndarray,
-    lim: _Limits,
+    lim: _Lim,
     dt: float,
-) -> tuple[np.ndarray, ...]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The escapes knot by knot from speed s0 [m/s], heading th0 [rad] and acceleration
     (lon0, lat0) [m/s^2] in that heading's frame, towards lon_target (E,) and side_k (K, E)
-    times the lateral bound (module docstring). Returns (K, E) speed, heading (held below
-    0.5 m/s), frame (the heading lon / lat refer to: the velocity's, or at a knot below 0.5
-    m/s one knot's turn past the held heading, where the checks have no curvature and 3% of
-    margin cover the turn), lon and lat accelerations, and (E,) whether each kept within
-    the limits (a jerk step reached the limits' box every knot)."""
-    k_n, e = side_k.shape
-    zero, one, tiny = np.zeros(e), np.ones(e), np.full(e, 1e-12)
-    slow, dt_e, half_dt = np.full(e, MIN_SPEED_FOR_HEADING_MPS), np.full(e, dt), np.full(e, dt / 2)
-    ahead = np.full(e, _LOOKAHEAD_S)
-    speed, heading, frame = np.full((k_n, e), s0), np.full((k_n, e), th0), np.full((k_n, e), th0)
-    lon, lat = np.full((k_n, e), lon0), np.full((k_n, e), lat0)
-    ok = np.ones(e, dtype=bool)
-    for k in range(1, k_n):
-        s, th, lon_p, lat_p = speed[k - 1], heading[k - 1], lon[k - 1], lat[k - 1]
-        fr = th + lat_p * (dt_e / np.maximum(s, slow))  # turned by a_lat / v
-        turn = fr - frame[k - 1]
-        cd, sd = np.cos(turn), np.sin(turn)
-        p_lon, p_lat = lon_p * cd + lat_p * sd, lat_p * cd - lon_p * sd  # a_{k-1} in fr
-        s_lo = np.maximum(s + half_dt * (lon_p + np.maximum(p_lon - lim.step, lim.dec)), zero)
-        b_k = lim.lat_bound(s_lo)  # holds at every speed one jerk step can give
-        q_lon = np.minimum(np.maximum(p_lon, lim.dec), lim.acc)  # the nearest a in the limits
-        q_lat = np.minimum(np.maximum(p_lat, -b_k), b_k)
-        gap = np.hypot(q_lon - p_lon, q_lat - p_lat)
-        ok &= gap <= lim.step
-        t_lon = np.minimum(np.maximum(lon_target, -np.sqrt(lim.release * s)),
-                           np.sqrt(lim.release * (lim.cap - s)))  # fmt: skip
-        s_ahead = np.maximum(s + ahead * np.minimum(lon_p, zero), zero)
-        t_lat = side_k[k] * np.minimum(lim.lat_bound(s_ahead), b_k)
-        d_lon, d_lat = t_lon - q_lon, t_lat - q_lat
-        g = np.minimum((lim.step - gap) / np.maximum(np.hypot(d_lon, d_lat), tiny), one)
-        lon[k], lat[k] = q_lon + g * d_lon, q_lat + g * d_lat  # |a - p| <= gap + g |d| <= step
-        speed[k] = np.minimum(np.maximum(s + half_dt * (lon_p + lon[k]), zero), lim.cap)
-        frame[k] = fr
-        heading[k] = np.where(speed[k] >= slow, fr, th)
+    times the lateral bound (module docstring); lim: `_Limits.values`. Returns (K, E) speed,
+    heading (held below 0.5 m/s), frame (the heading lon / lat refer to: the velocity's, or
+    at a knot below 0.5 m/s one knot's turn past the held heading, where the checks have no
+    curvature and 3% of margin cover the turn), lon and lat accelerations, and (E,) whether
+    each kept within the limits (a jerk step reached the limits' box every knot)."""
+    dec, acc, _, _, _, step, release, cap = lim
+    k_n, n_e = side_k.shape
+    speed, heading = np.full((k_n, n_e), s0), np.full((k_n, n_e), th0)
+    frame = np.full((k_n, n_e), th0)
+    lon, lat = np.full((k_n, n_e), lon0), np.full((k_n, n_e), lat0)
+    ok = np.ones(n_e, np.bool_)
+    for e in range(n_e):
+        for k in range(1, k_n):
+            s, th, lon_p, lat_p = speed[k - 1, e], heading[k - 1, e], lon[k - 1, e], lat[k - 1, e]
+            fr = th + lat_p * (dt / max(s, MIN_SPEED_FOR_HEADING_MPS))  # turned by a_lat / v
+            turn = fr - frame[k - 1, e]
+            cd, sd = math.cos(turn), math.sin(turn)
+            p_lon, p_lat = lon_p * cd + lat_p * sd, lat_p * cd - lon_p * sd  # a_{k-1} in fr
+            s_lo = max(s + 0.5 * dt * (lon_p + max(p_lon - step, dec)), 0.0)
+            b_k = _lat_bound(s_lo, lim)  # holds at every speed one jerk step can give
+            q_lon = min(max(p_lon, dec), acc)  # the nearest a in the limits
+            q_lat = min(max(p_lat, -b_k), b_k)
+            gap = math.hypot(q_lon - p_lon, q_lat - p_lat)
+            ok[e] &= gap <= step
+            t_lon = min(max(lon_target[e], -math.sqrt(release * s)),
+                        math.sqrt(release * (cap - s)))  # fmt: skip
+            s_ahead = max(s + _LOOKAHEAD_S * min(lon_p, 0.0), 0.0)
+            t_lat = side_k[k, e] * min(_lat_bound(s_ahead, lim), b_k)
+            d_lon, d_lat = t_lon - q_lon, t_lat - q_lat
+            g = min((step - gap) / max(math.hypot(d_lon, d_lat), 1e-12), 1.0)
+            lon[k, e], lat[k, e] = q_lon + g * d_lon, q_lat + g * d_lat  # |a - p| <= step
+            speed[k, e] = min(max(s + 0.5 * dt * (lon_p + lon[k, e]), 0.0), cap)
+            frame[k, e] = fr
+            heading[k, e] = fr if speed[k, e] >= MIN_SPEED_FOR_HEADING_MPS else th
     return speed, heading, frame, lon, lat, ok
 
 
@@ -260,20 +250,34 @@ def _held(velocity: np.ndarray, first: float) -> np.ndarray:
     return np.where(last >= 0, np.take_along_axis(raw, np.maximum(last, 0), axis=0), first)
 
 
+@numba.njit(cache=True)
 def _positions(
     speed: np.ndarray, heading: np.ndarray, lon: np.ndarray, cap: float, dt: float
 ) -> np.ndarray:
     """(K, E, 2) [m] positions of knot speeds, headings and longitudinal accelerations (K, E)
     each: between knots the speed is quadratic (a_lon linear, kept in [0, cap]) and the
-    heading linear, summed over `_FINE_STEPS` midpoints."""
-    tau = (np.arange(_FINE_STEPS) + 0.5) / _FINE_STEPS
-    dl = (lon[1:] - lon[:-1])[..., None]
-    fine = speed[:-1, :, None] + dt * tau * (lon[:-1, :, None] + 0.5 * tau * dl)
-    fine = np.minimum(np.maximum(fine, 0.0), cap) * (dt / _FINE_STEPS)
-    ang = heading[:-1, :, None] + tau * (heading[1:] - heading[:-1])[..., None]
-    xy = np.zeros((*speed.shape, 2))
-    np.cumsum((fine * np.cos(ang)).sum(-1), axis=0, out=xy[1:, :, 0])
-    np.cumsum((fine * np.sin(ang)).sum(-1), axis=0, out=xy[1:, :, 1])
+    heading linear, summed over `_FINE_STEPS` midpoints (their directions by one rotation
+    per step from the first)."""
+    n_k, n_e = speed.shape
+    xy = np.zeros((n_k, n_e, 2))
+    h = dt / _FINE_STEPS
+    for e in range(n_e):
+        x = y = 0.0
+        for k in range(n_k - 1):
+            d_lon, turn = lon[k + 1, e] - lon[k, e], heading[k + 1, e] - heading[k, e]
+            c, s = (
+                math.cos(heading[k, e] + 0.5 * turn / _FINE_STEPS),
+                math.sin(heading[k, e] + 0.5 * turn / _FINE_STEPS),
+            )
+            rc, rs = math.cos(turn / _FINE_STEPS), math.sin(turn / _FINE_STEPS)
+            for i in range(_FINE_STEPS):
+                tau = (i + 0.5) / _FINE_STEPS
+                v = speed[k, e] + dt * tau * (lon[k, e] + 0.5 * tau * d_lon)
+                step = min(max(v, 0.0), cap) * h
+                x += step * c
+                y += step * s
+                c, s = c * rc - s * rs, s * rc + c * rs
+            xy[k + 1, e, 0], xy[k + 1, e, 1] = x, y
     return xy
 
 
@@ -291,7 +295,7 @@ def _agent_hits(
     a considered, valid agent box at a knot 0..K-1 (`agent_overlap`, first_knot 0, batched:
     the agent points near the knot's bounding box of all escapes, then the boxes whose
     bounding circles touch the footprint's are SAT-tested)."""
-    return _overlap_batch(centre, heading, agents, cfg, 0)[0] > 0
+    return _overlap_batch(centre, heading, agents, cfg, 0, first_hit=True)[0] > 0
 
 
 def _boundary_hits(footprints: np.ndarray, segments: Segments) -> np.ndarray:
@@ -306,8 +310,9 @@ def clear_escape(inp: RefineInput, agents: AgentKnots, cfg: RefineConfig) -> Esc
     agent box at knots 0..K-1 and, if it steers, meet no road boundary: of the named ones,
     else of the grid family (cfg.escape_grid); None when none."""
     found = _first_clear(_integrate(inp, cfg), inp, agents, cfg)
-    if found is None and cfg.escape_grid >= 2:
-        found = _first_clear(_integrate(inp, cfg, cfg.escape_grid), inp, agents, cfg)
+    for grid in (cfg.escape_grid, cfg.escape_grid_fine):
+        if found is None and grid >= 2:
+            found = _first_clear(_integrate(inp, cfg, grid), inp, agents, cfg)
     return found
 
 

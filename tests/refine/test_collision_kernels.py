@@ -8,7 +8,7 @@ import numpy as np
 
 from refine import RefineConfig
 from refine.agents import AgentKnots, _nearest, agent_knots, select_slots, wrap_angle
-from refine.collision_rows import _argmax4, fill_collision_rows
+from refine.collision_rows import _argmax, fill_collision_rows
 from refine.inputs import RefineInput
 from refine.layout import SOFT_ROW_SCALE, layout_for
 
@@ -16,13 +16,15 @@ CFG = RefineConfig()
 
 
 def test_argmax_argmin_ties_and_nan() -> None:
-    """`_argmax4` of v and of -v return `np.argmax` / `np.argmin` on ties, infs and NaN."""
+    """`_argmax` of v[:n] and of -v[:n] return `np.argmax` / `np.argmin` on ties, infs and
+    NaN (n = 4: the agent's faces, 8: the ego's as well)."""
     rng = np.random.default_rng(0)
     pool = np.array([-1.0, 0.0, -0.0, 1.0, np.inf, -np.inf, np.nan])
     for _ in range(2000):
-        v = rng.choice(pool, 4)
-        assert _argmax4(v) == np.argmax(v)
-        assert _argmax4(-v) == np.argmin(v)
+        v = rng.choice(pool, 8)
+        for n in (4, 8):
+            assert _argmax(v, n) == np.argmax(v[:n])
+            assert _argmax(-v, n) == np.argmin(v[:n])
 
 
 def test_nearest_is_a_stable_argsort_prefix() -> None:

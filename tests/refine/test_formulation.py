@@ -181,7 +181,7 @@ def test_the_best_kinematically_feasible_pass_is_returned(monkeypatch) -> None:
     monkeypatch.setattr(solver_mod, "check_pass", scripted)
     res = refiner.refine(inp)
     assert res.found and res.violations_after.collision_knots == 3
-    assert len(seen) == 6 and res.scp_passes == 6  # 3 SCP passes + 3 escape passes
+    assert len(seen) == res.scp_passes == 3 + CFG.escape_passes  # SCP stalls, then escapes
 
 
 # --- defect 4: the first jerk row is hard, the pinned a_0 is one the car can have

@@ -1,0 +1,165 @@
+"""Rows around a collision-free linearisation (`Linearisation.keep_clear` / `hard_clear`,
+the escape passes) and the escapes' batched kernels.
+
+Named scene `diamond_riding_beside_the_ego_5mps`: a car turned 45 degrees rides at the
+ego's 5 m/s to its right, its nearest corner 0.1 m from the ego's right side. Only the ego's
+own side axis separates them (hand numbers: the car reaches 3.2 / sqrt 2 = 2.263 m across,
+the ego 0.925 m; along the car's width axis the centres are 2.325 m apart while the two
+reach 0.95 + 2.967 / sqrt 2 = 3.048 m: 0.723 m of overlap). The plain rows (the car's four
+faces, 0.3 m of margin) ask for 1.023 m more than the linearisation has; the keep-clear
+rows take the ego's side face and ask for no more than its 0.1 m.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from refine import RefineConfig, RefineInput
+from refine.checks import _overlap_batch, agent_overlap, footprint_centres
+from refine.layout import SOFT_ROW_SCALE
+from refine.problem import Linearisation, prepare_sample, relinearise
+from refine.unavoidable import _first_clear, _integrate, _positions, clear_escape
+from tests.refine import scenes
+from tests.refine.test_unavoidable import (
+    car_standing_on_the_ego_plan_5mps,
+    queue_gap_at_half_throttle,
+)
+
+CFG = RefineConfig()
+HALF_W = 0.5 * scenes.EGO_WIDTH_M
+
+
+def diamond_riding_beside_the_ego_5mps(gap_m: float = 0.1) -> RefineInput:
+    """Module docstring; gap_m [m]: the car's corner to the ego's right side."""
+    x = HALF_W + sum(scenes.CAR_LW_M) / 2.0 / math.sqrt(2.0) + gap_m
+    car = scenes.stopped_agent(x, scenes.EGO_AHEAD_M, yaw=3 * np.pi / 4)
+    car["agent_xy"] = scenes._xy(x, scenes.EGO_AHEAD_M + 5.0 * scenes.T_S)[None, None]
+    return scenes.straight(5.0, sample_token="diamond_riding_beside_the_ego_5mps", **car)
+
+
+def _rows_at_the_plan(keep: bool, hard: bool = False, gap_m: float = 0.1):
+    """The scene's QP linearised along the plan: (the problem, (S (K-1),) the plan's A z on
+    the collision rows [row units], which are active, the prepared sample)."""
+    inp = diamond_riding_beside_the_ego_5mps(gap_m)
+    prep = prepare_sample(inp, CFG)
+    ref = prep.reference
+    lin = Linearisation(ref.xy, ref.velocity, True, own_speed=True, keep_clear=keep,
+                        hard_clear=hard)  # fmt: skip
+    prob = relinearise(prep, lin)
+    lay = prob.layout
+    z = np.zeros(lay.n)
+    z[lay.p], z[lay.v], z[lay.a] = ref.xy.T, ref.velocity.T, ref.accel.T
+    rows = lay.rows["collision"]
+    az = lay.matvec_A(prob.A_data, z)[rows]
+    active = np.isfinite(prob.l[rows])
+    return prob, az, active, prep
+
+
+def test_the_diamond_is_clear_of_the_plan() -> None:
+    """The check (SAT over both boxes' axes) finds no overlap at any knot."""
+    _, _, _, prep = _rows_at_the_plan(False)
+    ref = prep.reference
+    centre = footprint_centres(ref.xy, ref.heading, CFG)
+    assert agent_overlap(centre, ref.heading, prep.agents, CFG)[0] == 0
+
+
+def test_plain_rows_ask_for_the_cars_faces() -> None:
+    """Without keep_clear the rows take the car's width face: 1.023 m short at every knot."""
+    prob, az, active, _ = _rows_at_the_plan(False)
+    rows = prob.layout.rows["collision"]
+    short = (prob.l[rows] - az)[active] / SOFT_ROW_SCALE
+    assert active.sum() == CFG.num_knots - 1
+    np.testing.assert_allclose(short, 1.0232, atol=2e-3)
+
+
+@pytest.mark.parametrize("hard", [False, True])
+def test_keep_clear_rows_take_the_egos_side_and_hold_at_the_plan(hard: bool) -> None:
+    """keep_clear: each active row is the ego's right side (normal (-1, 0): the car stays at
+    x >= its place), met by the plan with no room left (0.1 m < either margin); hard_clear
+    also bounds the collision slacks at 0."""
+    prob, az, active, _ = _rows_at_the_plan(True, hard)
+    lay = prob.layout
+    rows = lay.rows["collision"]
+    np.testing.assert_allclose(prob.l[rows][active], az[active], atol=1e-9)
+    block = lay.A_block(prob.A_data[np.argsort(lay.A_perm)], "collision")
+    normal = block[active, :2] / np.linalg.norm(block[active, :2], axis=1, keepdims=True)
+    np.testing.assert_allclose(normal, np.tile([-1.0, 0.0], (active.sum(), 1)), atol=1e-12)
+    slack = lay.rows["slack"]
+    upper = prob.u[slack.start : slack.start + lay.s_coll.size]
+    assert (upper == 0.0).all() if hard else np.isinf(upper).all()
+
+
+def test_hard_rows_use_the_clear_margin() -> None:
+    """A car 0.5 m off: the hard rows keep clear_margin_m (0.2 m), the soft ones the 0.3 m
+    collision margin: 0.3 and 0.2 m of room at the plan."""
+    for hard, room in ((False, 0.2), (True, 0.3)):
+        prob, az, active, _ = _rows_at_the_plan(True, hard, gap_m=0.5)
+        rows = prob.layout.rows["collision"]
+        free = (az - prob.l[rows])[active] / SOFT_ROW_SCALE
+        np.testing.assert_allclose(free, room, atol=1e-6)
+
+
+# --- the escapes' kernels
+
+
+def _positions_numpy(speed, heading, lon, cap, dt, steps=10):
+    """The positions as the numpy code before the kernel summed them: each midpoint's own
+    cos / sin."""
+    tau = (np.arange(steps) + 0.5) / steps
+    dl = (lon[1:] - lon[:-1])[..., None]
+    fine = speed[:-1, :, None] + dt * tau * (lon[:-1, :, None] + 0.5 * tau * dl)
+    fine = np.minimum(np.maximum(fine, 0.0), cap) * (dt / steps)
+    ang = heading[:-1, :, None] + tau * (heading[1:] - heading[:-1])[..., None]
+    xy = np.zeros((*speed.shape, 2))
+    xy[1:, :, 0] = np.cumsum((fine * np.cos(ang)).sum(-1), axis=0)
+    xy[1:, :, 1] = np.cumsum((fine * np.sin(ang)).sum(-1), axis=0)
+    return xy
+
+
+def test_positions_kernel_matches_each_midpoints_own_direction() -> None:
+    """Turning by one rotation per step gives the positions of each midpoint's own cos / sin
+    to 1e-12 m (speeds past the cap and below 0 clipped, headings turning up to 1 rad)."""
+    rng = np.random.default_rng(3)
+    speed = rng.uniform(-1.0, 16.0, (31, 50))
+    heading = np.cumsum(rng.uniform(-1.0, 1.0, (31, 50)), axis=0)
+    lon = rng.uniform(-6.0, 3.0, (31, 50))
+    got = _positions(speed, heading, lon, 15.0, 0.1)
+    np.testing.assert_allclose(got, _positions_numpy(speed, heading, lon, 15.0, 0.1), atol=1e-12)
+
+
+def test_first_hit_overlaps_the_same_escapes() -> None:
+    """The escapes' test stops each escape at its first overlap: the same escapes of the
+    queue scene's grid overlap (most at several knots; half throttle at none)."""
+    inp = queue_gap_at_half_throttle()
+    prep = prepare_sample(inp, CFG)
+    batch = _integrate(inp, CFG, 9)
+    t = np.stack([np.cos(batch.heading), np.sin(batch.heading)], axis=-1)
+    centre = batch.xy + CFG.ego_center_ahead_m * t
+    full = _overlap_batch(centre, batch.heading, prep.agents, CFG, 0)[0]
+    first = _overlap_batch(centre, batch.heading, prep.agents, CFG, 0, first_hit=True)[0]
+    assert full.max() > 1 and (full > 0).any() and not (full > 0).all()
+    np.testing.assert_array_equal(first > 0, full > 0)
+    assert set(first[first > 0]) == {1}
+
+
+@pytest.mark.parametrize("fine", [0, 13])
+def test_the_fine_grid_is_tried_when_the_grid_has_no_clear_escape(monkeypatch, fine) -> None:
+    """A car on the ego: no escape clears it; the named escapes, the grid and (with
+    escape_grid_fine) the fine grid are tried in turn, 19, 405 and 845 escapes."""
+    import refine.unavoidable as unavoidable
+
+    sizes: list[int] = []
+
+    def counting(batch, *args):
+        sizes.append(len(batch.names))
+        return _first_clear(batch, *args)
+
+    monkeypatch.setattr(unavoidable, "_first_clear", counting)
+    cfg = dataclasses.replace(CFG, escape_grid_fine=fine)
+    inp = car_standing_on_the_ego_plan_5mps()
+    assert clear_escape(inp, prepare_sample(inp, cfg).agents, cfg) is None
+    assert sizes == ([19, 405, 845] if fine else [19, 405])
