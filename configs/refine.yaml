@@ -41,7 +41,8 @@ scp_speed_factor: 0.7 # [-] passes >= 2 bound lateral rows at this fraction of m
 trust_region_m: 2.0 # [m] |p_k - p_lin_k| per axis on passes after the first
 escape_passes: 6 # [-] an answer that still overlaps an agent gets up to this many more passes from the first collision-free escape of the ego (refine/unavoidable.py; the brake when none is clear and no pass met the limits), each around the previous answer while that breaks a limit or collides; 0: none
 escape_grid: 9 # [-] points per axis of the grid escapes tried when none of the named ones is clear (refine/unavoidable.py: 5 n^2 escapes); 0: the named ones only
-escape_grid_fine: 0 # [-] the same for a finer grid tried when that one has none clear either (2205 escapes at 21); 0: none
+escape_grid_fine: 21 # [-] the same for a finer grid tried when that one has none clear either but some escape stays clear of the agents for escape_fine_after_s (2205 escapes at 21); 0: none
+escape_fine_after_s: 2.0 # [s] (see escape_grid_fine)
 clear_margin_m: 0.2 # [m] the margin of the hard collision rows of an escape pass linearised around a collision-free answer (problem.Linearisation.hard_clear)
 backend: osqp # "osqp" (persistent OSQP, the fast path) | "qpsolvers" | "nlp"
 fcl_report: false # python-fcl discrete + continuous checks of the learned and the returned trajectory in the violation reports (slow: for reports, not the timed path)

@@ -80,14 +80,11 @@ def _overlaps(
     checked: np.ndarray,
     ego: tuple[float, float, float],
     first_knot: int,
-    first_hit: bool,
     knots: np.ndarray,
     depth: np.ndarray,
     pairs: np.ndarray,
 ) -> None:
-    """Agent overlap of E footprints (`agent_overlap`) at knots first_knot..K-1; first_hit:
-    a footprint sequence stops being tested at its first overlap (knots 0 or 1: whether it
-    overlaps at all, the escapes' test).
+    """Agent overlap of E footprints (`agent_overlap`) at knots first_knot..K-1.
 
     centre (E, K, 2) [m], heading (E, K) [rad]: the footprints; a_centre (A, M, K, 2) [m],
     a_yaw (A, M, K) [rad], a_half (A, 2) [m] half length / width, a_radius (A,) [m], checked
@@ -118,8 +115,6 @@ def _overlaps(
                 if not ox * ox + oy * oy < reach2:
                     continue
                 for e in range(n_e):
-                    if first_hit and knots[e]:
-                        continue
                     dx, dy = px - centre[e, k, 0], py - centre[e, k, 1]
                     if not dx * dx + dy * dy < reach2:
                         continue
@@ -133,24 +128,71 @@ def _overlaps(
 
 
 def _overlap_batch(
-    centre: np.ndarray,
-    heading: np.ndarray,
-    agents: AgentKnots,
-    cfg: RefineConfig,
-    first_knot: int,
-    first_hit: bool = False,
+    centre: np.ndarray, heading: np.ndarray, agents: AgentKnots, cfg: RefineConfig, first_knot: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """`_overlaps` of footprints with centres (E, K, 2) [m] and headings (E, K) [rad] against
     `agents`, at knots first_knot..K-1 (as a slice's start): (E,) knots, (E,) depth [m],
-    (A, M) pairs (first_hit: each sequence up to its first overlap only)."""
+    (A, M) pairs."""
     e, k = heading.shape
     knots, depth = np.zeros(e, np.int64), np.zeros(e)
     pairs = np.zeros(agents.valid.shape[:2], dtype=bool)
     ego = (0.5 * cfg.ego_length_m, 0.5 * cfg.ego_width_m, cfg.ego_half_diagonal_m)
     _overlaps(centre, heading, agents.center, agents.yaw, agents.half_lw, agents.radius,
-              agents.checked, ego, len(range(k)[:first_knot]), first_hit, knots, depth,
-              pairs)  # fmt: skip
+              agents.checked, ego, len(range(k)[:first_knot]), knots, depth, pairs)  # fmt: skip
     return knots, depth, pairs
+
+
+@numba.njit(cache=True)
+def _first_overlaps(
+    centre: np.ndarray,
+    heading: np.ndarray,
+    a_centre: np.ndarray,
+    a_yaw: np.ndarray,
+    a_half: np.ndarray,
+    a_radius: np.ndarray,
+    checked: np.ndarray,
+    ego: tuple[float, float, float],
+    first: np.ndarray,
+) -> None:
+    """Writes first (E,) int: the first knot 0..K-1 at which each of E footprint sequences
+    (as `_overlaps`) overlaps a checked box, K where none does; each is tested knot by knot
+    up to that knot (the escapes: most are hit within a few knots)."""
+    hl, hw, ego_radius = ego
+    n_e, n_k = heading.shape
+    for e in range(n_e):
+        first[e] = n_k
+        for k in range(n_k):
+            cx, cy = centre[e, k, 0], centre[e, k, 1]
+            ca, sa = math.cos(heading[e, k]), math.sin(heading[e, k])
+            for a in range(checked.shape[0]):
+                reach = a_radius[a] + ego_radius
+                for m in range(checked.shape[1]):
+                    if not checked[a, m, k]:
+                        continue
+                    dx, dy = a_centre[a, m, k, 0] - cx, a_centre[a, m, k, 1] - cy
+                    if not dx * dx + dy * dy < reach * reach:
+                        continue
+                    cb, sb = math.cos(a_yaw[a, m, k]), math.sin(a_yaw[a, m, k])
+                    if _sat_depth(dx, dy, ca, sa, hl, hw, cb, sb, a_half[a, 0], a_half[a, 1]) > 0:
+                        first[e] = k
+                        break
+                if first[e] < n_k:
+                    break
+            if first[e] < n_k:
+                break
+
+
+def first_overlaps(
+    centre: np.ndarray, heading: np.ndarray, agents: AgentKnots, cfg: RefineConfig
+) -> np.ndarray:
+    """(E,) int the first knot at which footprints with centres (E, K, 2) [m] and headings
+    (E, K) [rad] overlap a considered, valid box of `agents` (`agent_overlap` with
+    first_knot 0), K where they never do."""
+    first = np.zeros(heading.shape[0], dtype=np.int64)
+    ego = (0.5 * cfg.ego_length_m, 0.5 * cfg.ego_width_m, cfg.ego_half_diagonal_m)
+    _first_overlaps(centre, heading, agents.center, agents.yaw, agents.half_lw, agents.radius,
+                    agents.checked, ego, first)  # fmt: skip
+    return first
 
 
 @numba.njit(cache=True)

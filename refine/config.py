@@ -92,8 +92,10 @@ class RefineConfig:
     # answer while that breaks a limit or collides; 0: none
     escape_grid: int = 9  # [-] points per axis of the grid escapes tried when none of the
     # named ones is clear (`refine/unavoidable.py`: 5 n^2 escapes); 0: the named ones only
-    escape_grid_fine: int = 0  # [-] the same for a finer grid tried when that one has none
-    # clear either (2205 escapes at 21); 0: none
+    escape_grid_fine: int = 21  # [-] the same for a finer grid tried when that one has none
+    # clear either but some escape stays clear of the agents for escape_fine_after_s (2205
+    # escapes at 21); 0: none
+    escape_fine_after_s: float = 2.0  # [s] (see escape_grid_fine)
     clear_margin_m: float = 0.2  # [m] the margin of the hard collision rows of an escape pass
     # linearised around a collision-free answer (`problem.Linearisation.hard_clear`)
 
@@ -160,6 +162,7 @@ class RefineConfig:
             "stop_freeze_speed_mps",
             "collision_margin_m",
             "clear_margin_m",
+            "escape_fine_after_s",
             "swerve_max_m",
             "boundary_margin_m",
             "boundary_activation_m",

@@ -279,7 +279,10 @@ def relinearise(prep: PreparedSample, linearisation: Linearisation | None = None
     if linearisation.trust_region and not linearisation.own_speed:  # an SCP pass: the next
         # answer may brake further, so its lateral rows are bounded at a lower speed
         speed = cfg.scp_speed_factor * np.minimum(speed_lin, ref.speed)
-    heading, cone_k = stopping_tail(heading, speed_lin, cfg, prep.start_heading)
+    if linearisation.own_speed:  # its turns meet the limits at its speeds: no stopping tail
+        cone_k = np.full(heading.shape, cfg.max_heading_deviation_rad)
+    else:
+        heading, cone_k = stopping_tail(heading, speed_lin, cfg, prep.start_heading)
     cone = cone_k if linearisation.heading_cone else None
     speed = np.clip(speed, prep.min_speed, prep.max_speed)
     coo0, l0, u0 = _constant_rows(layout, cfg.knot_dt_s)

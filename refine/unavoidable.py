@@ -22,7 +22,13 @@ pass. The escapes, in the order they are tried:
   throughout or straightening from 0.5, 1, 1.5 or 2 s (5 n^2 escapes: 405 at n = 9). A gap in
   a queue that half the acceleration limit reaches, or a swerve at half the lateral bound,
   is found there: on the bench's inputs 4 of the 11 answers the named escapes called
-  unavoidable had a clear grid escape.
+  unavoidable had a clear grid escape;
+- when the grid has none clear either but some escape tried stayed clear of the agents for
+  cfg.escape_fine_after_s, the same family on a finer grid (cfg.escape_grid_fine: 2205
+  escapes at 21). Of the bench's seven samples with no clear grid escape it runs for the
+  two whose latest grid escape is hit at 2.8 and 2.9 s and finds one for the first; the
+  other five have every escape hit by 1.7 s (a forecast mode of the car alongside cuts
+  into the ego standing or creeping at 0-1.3 m/s).
 
 Each escape starts at the QP's knot 0 (position (0, 0), v_0 = the ego velocity, a_0 =
 `initial_accel`) and moves its acceleration vector towards its target (longitudinal, lateral
@@ -34,9 +40,10 @@ acceleration is clipped into that knot's limits in its own velocity frame (held 
 m/s), so the knot states pass `check_kinematics`; an escape whose clipped acceleration would
 need more jerk is left out. The limits are the QP rows' (times 1 - cfg.row_margin): an escape
 is a plan the refiner could have returned. Speed and heading are integrated at the knots,
-positions in `_FINE_STEPS` steps per knot interval. Planning frame [m]; knots every
-knot_dt_s. The agent and boundary tests are `refine.checks.agent_overlap` (first_knot 0) and
-`boundary_crossing_knots`, batched over the escapes in their numba kernels.
+positions in `_FINE_STEPS` steps per knot interval, in one numba kernel (`_states`).
+Planning frame [m]; knots every knot_dt_s. The agent and boundary tests are
+`refine.checks.agent_overlap` (first_knot 0; batched: `first_overlaps`, each escape up to
+its first overlap) and `boundary_crossing_knots`, batched over the escapes.
 """
 
 from __future__ import annotations
@@ -52,7 +59,7 @@ from ppad_opt.boxes import rect_corners
 from ppad_opt.kinematics import MIN_SPEED_FOR_HEADING_MPS
 from refine.agents import AgentKnots
 from refine.boundary_rows import Segments
-from refine.checks import _escape_crossings, _overlap_batch
+from refine.checks import _escape_crossings, first_overlaps
 from refine.config import RefineConfig
 from refine.inputs import RefineInput
 from refine.reference import held_heading, initial_accel
@@ -94,9 +101,11 @@ class Escape:
 
 @dataclass(frozen=True)
 class _Batch:
-    """The escapes that stay within the limits, stacked: names (E,), steers (E,) bool, xy,
-    velocity, accel (E, K, 2) [m, m/s, m/s^2], heading (E, K) [rad]."""
+    """The escapes that stay within the limits, stacked: index (E,) their places in
+    `_targets` (names: all the family's names), steers (E,) bool, xy, velocity, accel
+    (E, K, 2) [m, m/s, m/s^2], heading (E, K) [rad]."""
 
+    index: np.ndarray
     names: tuple[str, ...]
     steers: np.ndarray
     xy: np.ndarray
@@ -106,8 +115,8 @@ class _Batch:
 
     def escape(self, i: int) -> Escape:
         """Escape i."""
-        return Escape(self.names[i], bool(self.steers[i]), self.xy[i], self.velocity[i],
-                      self.accel[i], self.heading[i])  # fmt: skip
+        return Escape(self.names[self.index[i]], bool(self.steers[i]), self.xy[i],
+                      self.velocity[i], self.accel[i], self.heading[i])  # fmt: skip
 
 
 @functools.lru_cache(maxsize=4)
@@ -161,66 +170,79 @@ def _integrate(inp: RefineInput, cfg: RefineConfig, grid: int = 0) -> _Batch:
     """Every escape (module docstring; grid >= 2: of the grid family), those that stay within
     the limits kept."""
     share, side, until, names = _targets(grid)
-    v0 = inp.ego_velocity_mps
+    v0 = np.asarray(inp.ego_velocity_mps, dtype=np.float64)
     s0 = float(np.hypot(v0[0], v0[1]))
     th0 = float(held_heading(v0[None], np.array([np.pi / 2]))[0])
     a0 = initial_accel(inp, cfg)
     lim = _limits(cfg, s0)
     lon_target = np.where(share < 0, -share * lim[0], share * lim[1])
     side_k = np.where(cfg.knot_dt_s * np.arange(cfg.num_knots)[:, None] < until, side, 0.0)
-    lon0 = a0[0] * np.cos(th0) + a0[1] * np.sin(th0)
-    lat0 = a0[1] * np.cos(th0) - a0[0] * np.sin(th0)
-    speed, heading, frame, lon, lat, ok = _knots(s0, th0, lon0, lat0, lon_target, side_k, lim,
-                                                 cfg.knot_dt_s)  # fmt: skip
+    c0, n0 = np.cos(th0), np.sin(th0)
+    start = (s0, th0, a0[0] * c0 + a0[1] * n0, a0[1] * c0 - a0[0] * n0)
+    xy, vel, accel, heading, ok = _states(start, v0, a0, lon_target, side_k, lim, cfg.knot_dt_s)
     keep = np.flatnonzero(ok)
-    speed, heading, frame, lon, lat = (x[:, keep] for x in (speed, heading, frame, lon, lat))
-    c, n = np.cos(frame), np.sin(frame)
-    accel = np.stack([lon * c - lat * n, lon * n + lat * c], axis=-1)
-    accel[0] = a0
-    vel = np.stack([speed * np.cos(heading), speed * np.sin(heading)], axis=-1)
-    vel[0] = v0
-    xy = _positions(speed, heading, lon, lim[7], cfg.knot_dt_s)
-    return _Batch(tuple(names[i] for i in keep), side[keep] != 0, xy.swapaxes(0, 1),
-                  vel.swapaxes(0, 1), accel.swapaxes(0, 1), _held(vel, th0).T)  # fmt: skip
+    return _Batch(keep, names, side[keep] != 0, xy[keep], vel[keep], accel[keep],
+                  heading[keep])  # fmt: skip
 
 
 @numba.njit(cache=True)
 def _lat_bound(speed: float, lim: _Lim) -> float:
     """[m/s^2] min(max_lat_accel, max_curvature v^2, max_yaw_rate v) at speed [m/s]; lim as
-    in `_knots`."""
+    in `_states`."""
     return min(min(lim[3] * speed, lim[4]) * speed, lim[2])
 
 
 @numba.njit(cache=True)
-def _knots(
-    s0: float,
-    th0: float,
-    lon0: float,
-    lat0: float,
+def _advance(
+    x: float, y: float, s: float, th: float, lon: float, th1: float, lon1: float, cap: float,
+    dt: float,
+) -> tuple[float, float]:  # fmt: skip
+    """(x, y) [m] one knot interval on from (x, y): the speed quadratic from s [m/s] (a_lon
+    linear from lon to lon1 [m/s^2], kept in [0, cap] [m/s]), the heading linear from th to
+    th1 [rad], summed over `_FINE_STEPS` midpoints (their directions by one rotation per step
+    from the first)."""
+    turn = (th1 - th) / _FINE_STEPS
+    c, n = math.cos(th + 0.5 * turn), math.sin(th + 0.5 * turn)
+    rc, rn = math.cos(turn), math.sin(turn)
+    for i in range(_FINE_STEPS):
+        tau = (i + 0.5) / _FINE_STEPS
+        v = s + dt * tau * (lon + 0.5 * tau * (lon1 - lon))
+        step = min(max(v, 0.0), cap) * (dt / _FINE_STEPS)
+        x, y = x + step * c, y + step * n
+        c, n = c * rc - n * rn, n * rc + c * rn
+    return x, y
+
+
+@numba.njit(cache=True)
+def _states(
+    start: tuple[float, float, float, float],
+    v0: np.ndarray,
+    a0: np.ndarray,
     lon_target: np.ndarray,
     side_k: np.ndarray,
     lim: _Lim,
     dt: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The escapes knot by knot from speed s0 [m/s], heading th0 [rad] and acceleration
-    (lon0, lat0) [m/s^2] in that heading's frame, towards lon_target (E,) and side_k (K, E)
-    times the lateral bound (module docstring); lim: `_Limits.values`. Returns (K, E) speed,
-    heading (held below 0.5 m/s), frame (the heading lon / lat refer to: the velocity's, or
-    at a knot below 0.5 m/s one knot's turn past the held heading, where the checks have no
-    curvature and 3% of margin cover the turn), lon and lat accelerations, and (E,) whether
-    each kept within the limits (a jerk step reached the limits' box every knot)."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The escapes knot by knot from start = (speed [m/s], heading [rad], lon and lat
+    acceleration [m/s^2] in that heading's frame), towards lon_target (E,) and side_k (K, E)
+    times the lateral bound (module docstring); v0, a0 (2,): knot 0's velocity and
+    acceleration; lim: `_limits`. Each knot turns by a_lat / v into its frame `fr` (the
+    heading lon / lat refer to: the velocity's, or at a knot below 0.5 m/s one knot's turn
+    past the held heading, where the checks have no curvature and 3% of margin cover the
+    turn). Returns xy, velocity, accel (E, K, 2), heading (E, K) (the velocity's direction,
+    held below 0.5 m/s) and (E,) whether each kept within the limits (a jerk step reached
+    the limits' box every knot)."""
     dec, acc, _, _, _, step, release, cap = lim
     k_n, n_e = side_k.shape
-    speed, heading = np.full((k_n, n_e), s0), np.full((k_n, n_e), th0)
-    frame = np.full((k_n, n_e), th0)
-    lon, lat = np.full((k_n, n_e), lon0), np.full((k_n, n_e), lat0)
-    ok = np.ones(n_e, np.bool_)
+    xy, vel, accel = np.zeros((n_e, k_n, 2)), np.empty((n_e, k_n, 2)), np.empty((n_e, k_n, 2))
+    heading, ok = np.empty((n_e, k_n)), np.ones(n_e, np.bool_)
     for e in range(n_e):
+        s, th, lon_p, lat_p = start
+        frame, x, y = th, 0.0, 0.0
+        vel[e, 0], accel[e, 0], heading[e, 0] = v0, a0, th
         for k in range(1, k_n):
-            s, th, lon_p, lat_p = speed[k - 1, e], heading[k - 1, e], lon[k - 1, e], lat[k - 1, e]
             fr = th + lat_p * (dt / max(s, MIN_SPEED_FOR_HEADING_MPS))  # turned by a_lat / v
-            turn = fr - frame[k - 1, e]
-            cd, sd = math.cos(turn), math.sin(turn)
+            cd, sd = math.cos(fr - frame), math.sin(fr - frame)
             p_lon, p_lat = lon_p * cd + lat_p * sd, lat_p * cd - lon_p * sd  # a_{k-1} in fr
             s_lo = max(s + 0.5 * dt * (lon_p + max(p_lon - step, dec)), 0.0)
             b_k = _lat_bound(s_lo, lim)  # holds at every speed one jerk step can give
@@ -234,51 +256,18 @@ def _knots(
             t_lat = side_k[k, e] * min(_lat_bound(s_ahead, lim), b_k)
             d_lon, d_lat = t_lon - q_lon, t_lat - q_lat
             g = min((step - gap) / max(math.hypot(d_lon, d_lat), 1e-12), 1.0)
-            lon[k, e], lat[k, e] = q_lon + g * d_lon, q_lat + g * d_lat  # |a - p| <= step
-            speed[k, e] = min(max(s + 0.5 * dt * (lon_p + lon[k, e]), 0.0), cap)
-            frame[k, e] = fr
-            heading[k, e] = fr if speed[k, e] >= MIN_SPEED_FOR_HEADING_MPS else th
-    return speed, heading, frame, lon, lat, ok
-
-
-def _held(velocity: np.ndarray, first: float) -> np.ndarray:
-    """(K, E) [rad] `held_heading` of velocities (K, E, 2) [m/s], `first` before any motion:
-    the knots' heading, but decided on |v| as the checks do (the same up to rounding)."""
-    raw = np.arctan2(velocity[..., 1], velocity[..., 0])
-    moving = np.hypot(velocity[..., 0], velocity[..., 1]) >= MIN_SPEED_FOR_HEADING_MPS
-    last = np.maximum.accumulate(np.where(moving, np.arange(raw.shape[0])[:, None], -1), axis=0)
-    return np.where(last >= 0, np.take_along_axis(raw, np.maximum(last, 0), axis=0), first)
-
-
-@numba.njit(cache=True)
-def _positions(
-    speed: np.ndarray, heading: np.ndarray, lon: np.ndarray, cap: float, dt: float
-) -> np.ndarray:
-    """(K, E, 2) [m] positions of knot speeds, headings and longitudinal accelerations (K, E)
-    each: between knots the speed is quadratic (a_lon linear, kept in [0, cap]) and the
-    heading linear, summed over `_FINE_STEPS` midpoints (their directions by one rotation
-    per step from the first)."""
-    n_k, n_e = speed.shape
-    xy = np.zeros((n_k, n_e, 2))
-    h = dt / _FINE_STEPS
-    for e in range(n_e):
-        x = y = 0.0
-        for k in range(n_k - 1):
-            d_lon, turn = lon[k + 1, e] - lon[k, e], heading[k + 1, e] - heading[k, e]
-            c, s = (
-                math.cos(heading[k, e] + 0.5 * turn / _FINE_STEPS),
-                math.sin(heading[k, e] + 0.5 * turn / _FINE_STEPS),
-            )
-            rc, rs = math.cos(turn / _FINE_STEPS), math.sin(turn / _FINE_STEPS)
-            for i in range(_FINE_STEPS):
-                tau = (i + 0.5) / _FINE_STEPS
-                v = speed[k, e] + dt * tau * (lon[k, e] + 0.5 * tau * d_lon)
-                step = min(max(v, 0.0), cap) * h
-                x += step * c
-                y += step * s
-                c, s = c * rc - s * rs, s * rc + c * rs
-            xy[k + 1, e, 0], xy[k + 1, e, 1] = x, y
-    return xy
+            lon, lat = q_lon + g * d_lon, q_lat + g * d_lat  # |a - p| <= gap + g |d| <= step
+            s1 = min(max(s + 0.5 * dt * (lon_p + lon), 0.0), cap)
+            th1 = fr if s1 >= MIN_SPEED_FOR_HEADING_MPS else th
+            x, y = _advance(x, y, s, th, lon_p, th1, lon, cap, dt)
+            c, n = math.cos(fr), math.sin(fr)
+            xy[e, k, 0], xy[e, k, 1] = x, y
+            accel[e, k, 0], accel[e, k, 1] = lon * c - lat * n, lon * n + lat * c
+            vel[e, k, 0], vel[e, k, 1] = s1 * math.cos(th1), s1 * math.sin(th1)
+            moving = math.hypot(vel[e, k, 0], vel[e, k, 1]) >= MIN_SPEED_FOR_HEADING_MPS
+            heading[e, k] = math.atan2(vel[e, k, 1], vel[e, k, 0]) if moving else heading[e, k - 1]
+            s, th, frame, lon_p, lat_p = s1, th1, fr, lon, lat
+    return xy, vel, accel, heading, ok
 
 
 def escapes(inp: RefineInput, cfg: RefineConfig) -> tuple[Escape, ...]:
@@ -286,16 +275,6 @@ def escapes(inp: RefineInput, cfg: RefineConfig) -> tuple[Escape, ...]:
     order they are tried."""
     batch = _integrate(inp, cfg)
     return tuple(batch.escape(i) for i in range(len(batch.names)))
-
-
-def _agent_hits(
-    centre: np.ndarray, heading: np.ndarray, agents: AgentKnots, cfg: RefineConfig
-) -> np.ndarray:
-    """(E,) whether footprints with centres (E, K, 2) [m] and headings (E, K) [rad] overlap
-    a considered, valid agent box at a knot 0..K-1 (`agent_overlap`, first_knot 0, batched:
-    the agent points near the knot's bounding box of all escapes, then the boxes whose
-    bounding circles touch the footprint's are SAT-tested)."""
-    return _overlap_batch(centre, heading, agents, cfg, 0, first_hit=True)[0] > 0
 
 
 def _boundary_hits(footprints: np.ndarray, segments: Segments) -> np.ndarray:
@@ -308,30 +287,38 @@ def _boundary_hits(footprints: np.ndarray, segments: Segments) -> np.ndarray:
 def clear_escape(inp: RefineInput, agents: AgentKnots, cfg: RefineConfig) -> Escape | None:
     """The first escape (module docstring) whose footprints overlap no considered, valid
     agent box at knots 0..K-1 and, if it steers, meet no road boundary: of the named ones,
-    else of the grid family (cfg.escape_grid); None when none."""
-    found = _first_clear(_integrate(inp, cfg), inp, agents, cfg)
-    for grid in (cfg.escape_grid, cfg.escape_grid_fine):
-        if found is None and grid >= 2:
-            found = _first_clear(_integrate(inp, cfg, grid), inp, agents, cfg)
+    else of the grid family (cfg.escape_grid), else of the fine grid (cfg.escape_grid_fine)
+    when some escape tried stayed clear of the agents for cfg.escape_fine_after_s; None when
+    none."""
+    found, latest = _first_clear(_integrate(inp, cfg), inp, agents, cfg)
+    if found is not None or cfg.escape_grid < 2:
+        return found
+    found, grid_latest = _first_clear(_integrate(inp, cfg, cfg.escape_grid), inp, agents, cfg)
+    late = max(latest, grid_latest) * cfg.knot_dt_s >= cfg.escape_fine_after_s
+    if found is None and cfg.escape_grid_fine >= 2 and late:
+        found = _first_clear(_integrate(inp, cfg, cfg.escape_grid_fine), inp, agents, cfg)[0]
     return found
 
 
 def _first_clear(
     batch: _Batch, inp: RefineInput, agents: AgentKnots, cfg: RefineConfig
-) -> Escape | None:
-    """The first escape of `batch` that `clear_escape` accepts, the straight ones first."""
+) -> tuple[Escape | None, int]:
+    """(the first escape of `batch` that `clear_escape` accepts, the straight ones first;
+    the latest knot at which one of them first overlaps an agent box, 0 when none does)."""
     t = np.stack([np.cos(batch.heading), np.sin(batch.heading)], axis=-1)
-    clear = ~_agent_hits(batch.xy + cfg.ego_center_ahead_m * t, batch.heading, agents, cfg)
-    first = np.flatnonzero(clear & ~batch.steers)
-    if first.size:
-        return batch.escape(int(first[0]))
+    first = first_overlaps(batch.xy + cfg.ego_center_ahead_m * t, batch.heading, agents, cfg)
+    clear = first == cfg.num_knots
+    latest = int(first[~clear].max(initial=0))
+    straight = np.flatnonzero(clear & ~batch.steers)
+    if straight.size:
+        return batch.escape(int(straight[0])), latest
     turn = np.flatnonzero(clear & batch.steers)
     segments = inp.boundary_segments
     if turn.size and segments[0].shape[0]:
         fp = rect_corners(batch.xy[turn] + cfg.ego_center_ahead_m * t[turn], cfg.ego_length_m,
                           cfg.ego_width_m, batch.heading[turn])  # fmt: skip
         turn = turn[~_boundary_hits(fp, segments)]
-    return batch.escape(int(turn[0])) if turn.size else None
+    return (batch.escape(int(turn[0])) if turn.size else None), latest
 
 
 def no_escape(inp: RefineInput, agents: AgentKnots, cfg: RefineConfig) -> bool:

@@ -11,11 +11,17 @@ import pytest
 from ppad_opt.boxes import rect_corners, sat_overlap_centred
 from refine import RefineConfig
 from refine.agents import AgentKnots
-from refine.checks import agent_overlap, boundary_crossing_knots, ego_footprints, footprint_centres
+from refine.checks import (
+    agent_overlap,
+    boundary_crossing_knots,
+    ego_footprints,
+    first_overlaps,
+    footprint_centres,
+)
 from refine.layout import SOFT_ROW_SCALE
 from refine.passes import _settled, settle_slacks
 from refine.problem import RefineProblem, build_problem
-from refine.unavoidable import _agent_hits, _boundary_hits
+from refine.unavoidable import _boundary_hits
 from tests.refine import scenes
 
 CFG = RefineConfig()
@@ -92,7 +98,7 @@ def test_the_batched_escape_tests_match_one_plan_at_a_time() -> None:
                           rng.random((3, 2, K)) < 0.9, np.ones((3, 2), bool))  # fmt: skip
         one = [agent_overlap(centre[e], heading[e], cars, CFG, first_knot=0)[0] > 0
                for e in range(4)]  # fmt: skip
-        assert _agent_hits(centre, heading, cars, CFG).tolist() == one
+        assert (first_overlaps(centre, heading, cars, CFG) < K).tolist() == one
         q0 = CENTRE[rng.integers(0, K, 6)] + rng.normal(0, 3, (6, 2))
         seg = (q0, q0 + rng.normal(0, 4, (6, 2)), np.zeros(6, dtype=np.int64))
         fp = rect_corners(centre, L, W, heading)

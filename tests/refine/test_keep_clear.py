@@ -19,10 +19,10 @@ import numpy as np
 import pytest
 
 from refine import RefineConfig, RefineInput
-from refine.checks import _overlap_batch, agent_overlap, footprint_centres
+from refine.checks import _overlap_batch, agent_overlap, first_overlaps, footprint_centres
 from refine.layout import SOFT_ROW_SCALE
 from refine.problem import Linearisation, prepare_sample, relinearise
-from refine.unavoidable import _first_clear, _integrate, _positions, clear_escape
+from refine.unavoidable import _advance, _first_clear, _integrate, clear_escape
 from tests.refine import scenes
 from tests.refine.test_unavoidable import (
     car_standing_on_the_ego_plan_5mps,
@@ -106,60 +106,67 @@ def test_hard_rows_use_the_clear_margin() -> None:
 # --- the escapes' kernels
 
 
-def _positions_numpy(speed, heading, lon, cap, dt, steps=10):
-    """The positions as the numpy code before the kernel summed them: each midpoint's own
-    cos / sin."""
-    tau = (np.arange(steps) + 0.5) / steps
-    dl = (lon[1:] - lon[:-1])[..., None]
-    fine = speed[:-1, :, None] + dt * tau * (lon[:-1, :, None] + 0.5 * tau * dl)
-    fine = np.minimum(np.maximum(fine, 0.0), cap) * (dt / steps)
-    ang = heading[:-1, :, None] + tau * (heading[1:] - heading[:-1])[..., None]
-    xy = np.zeros((*speed.shape, 2))
-    xy[1:, :, 0] = np.cumsum((fine * np.cos(ang)).sum(-1), axis=0)
-    xy[1:, :, 1] = np.cumsum((fine * np.sin(ang)).sum(-1), axis=0)
-    return xy
-
-
-def test_positions_kernel_matches_each_midpoints_own_direction() -> None:
-    """Turning by one rotation per step gives the positions of each midpoint's own cos / sin
-    to 1e-12 m (speeds past the cap and below 0 clipped, headings turning up to 1 rad)."""
+def test_one_rotation_per_step_is_each_midpoints_own_direction() -> None:
+    """`_advance` turns its direction by one rotation per step: the positions of each
+    midpoint's own cos / sin (the numpy code before the kernel) to 1e-12 m, speeds past the
+    cap and below 0 clipped, turns up to 1 rad."""
     rng = np.random.default_rng(3)
-    speed = rng.uniform(-1.0, 16.0, (31, 50))
-    heading = np.cumsum(rng.uniform(-1.0, 1.0, (31, 50)), axis=0)
-    lon = rng.uniform(-6.0, 3.0, (31, 50))
-    got = _positions(speed, heading, lon, 15.0, 0.1)
-    np.testing.assert_allclose(got, _positions_numpy(speed, heading, lon, 15.0, 0.1), atol=1e-12)
+    tau = (np.arange(10) + 0.5) / 10
+    for _ in range(500):
+        s = rng.uniform(-1.0, 16.0)
+        th, lon, lon1 = rng.uniform(-4.0, 4.0), rng.uniform(-6.0, 3.0), rng.uniform(-6.0, 3.0)
+        th1 = th + rng.uniform(-1.0, 1.0)
+        fine = np.clip(s + 0.1 * tau * (lon + 0.5 * tau * (lon1 - lon)), 0.0, 15.0) * 0.01
+        ang = th + tau * (th1 - th)
+        want = (fine * np.cos(ang)).sum(), (fine * np.sin(ang)).sum()
+        got = _advance(1.0, -2.0, s, th, lon, th1, lon1, 15.0, 0.1)
+        np.testing.assert_allclose(np.subtract(got, (1.0, -2.0)), want, atol=1e-12)
 
 
-def test_first_hit_overlaps_the_same_escapes() -> None:
-    """The escapes' test stops each escape at its first overlap: the same escapes of the
-    queue scene's grid overlap (most at several knots; half throttle at none)."""
-    inp = queue_gap_at_half_throttle()
+@pytest.mark.parametrize("scene", [queue_gap_at_half_throttle, car_standing_on_the_ego_plan_5mps,
+                                   diamond_riding_beside_the_ego_5mps])  # fmt: skip
+def test_the_escapes_test_stops_at_the_first_overlap(scene) -> None:
+    """`first_overlaps` (each escape up to its first overlap) is K exactly for the escapes
+    `_overlap_batch` (every knot) finds clear, and the first knot `agent_overlap` finds on
+    a growing prefix for the others: of the queue scene's grid most overlap at several knots
+    and some at none (half throttle); on the standing car all from knot 0."""
+    inp = scene()
     prep = prepare_sample(inp, CFG)
-    batch = _integrate(inp, CFG, 9)
-    t = np.stack([np.cos(batch.heading), np.sin(batch.heading)], axis=-1)
-    centre = batch.xy + CFG.ego_center_ahead_m * t
-    full = _overlap_batch(centre, batch.heading, prep.agents, CFG, 0)[0]
-    first = _overlap_batch(centre, batch.heading, prep.agents, CFG, 0, first_hit=True)[0]
-    assert full.max() > 1 and (full > 0).any() and not (full > 0).all()
-    np.testing.assert_array_equal(first > 0, full > 0)
-    assert set(first[first > 0]) == {1}
+    k = CFG.num_knots
+    for grid in (0, 9):
+        batch = _integrate(inp, CFG, grid)
+        t = np.stack([np.cos(batch.heading), np.sin(batch.heading)], axis=-1)
+        centre = batch.xy + CFG.ego_center_ahead_m * t
+        full = _overlap_batch(centre, batch.heading, prep.agents, CFG, 0)[0]
+        first = first_overlaps(centre, batch.heading, prep.agents, CFG)
+        np.testing.assert_array_equal(first < k, full > 0)
+        for e in np.flatnonzero(full)[::7]:
+            hits = [agent_overlap(centre[e, : j + 1], batch.heading[e, : j + 1], prep.agents,
+                                  CFG, first_knot=0)[0] for j in range(k)]  # fmt: skip
+            assert first[e] == int(np.flatnonzero(hits)[0])
+    if scene is queue_gap_at_half_throttle:
+        assert full.max() > 1 and 0 < (full > 0).sum() < full.size
+    if scene is car_standing_on_the_ego_plan_5mps:
+        assert (first == 0).all()
 
 
-@pytest.mark.parametrize("fine", [0, 13])
-def test_the_fine_grid_is_tried_when_the_grid_has_no_clear_escape(monkeypatch, fine) -> None:
-    """A car on the ego: no escape clears it; the named escapes, the grid and (with
-    escape_grid_fine) the fine grid are tried in turn, 19, 405 and 845 escapes."""
+@pytest.mark.parametrize(("fine", "after_s", "sizes"), [(0, 0.0, [19, 405]),
+                                                     (13, 2.0, [19, 405]),
+                                                     (13, 0.0, [19, 405, 845])])  # fmt: skip
+def test_the_fine_grid_is_tried_when_an_escape_came_late(monkeypatch, fine, after_s, sizes):
+    """A car on the ego: no escape clears it, every one is hit at knot 0. The named escapes
+    and the grid are tried (19 and 405 escapes); the fine grid (845 at 13) only when some
+    escape stayed clear for escape_fine_after_s: never by default (2 s), always at 0 s."""
     import refine.unavoidable as unavoidable
 
-    sizes: list[int] = []
+    seen: list[int] = []
 
     def counting(batch, *args):
-        sizes.append(len(batch.names))
+        seen.append(batch.index.size)
         return _first_clear(batch, *args)
 
     monkeypatch.setattr(unavoidable, "_first_clear", counting)
-    cfg = dataclasses.replace(CFG, escape_grid_fine=fine)
+    cfg = dataclasses.replace(CFG, escape_grid_fine=fine, escape_fine_after_s=after_s)
     inp = car_standing_on_the_ego_plan_5mps()
     assert clear_escape(inp, prepare_sample(inp, cfg).agents, cfg) is None
-    assert sizes == ([19, 405, 845] if fine else [19, 405])
+    assert seen == sizes
