@@ -47,6 +47,9 @@ __all__ = [
 ]
 
 
+_TURNING_RAD = 1e-3  # [rad] a turn into a knot larger than this: an escape still turns there
+
+
 @dataclass(frozen=True)
 class Linearisation:
     """Where the rows are linearised (planning frame).
@@ -223,13 +226,18 @@ def _constant_rows(layout: ProblemLayout, dt: float) -> tuple[np.ndarray, np.nda
 
 
 def stopping_tail(
-    heading: np.ndarray, speed_lin: np.ndarray, cfg: RefineConfig, start_heading: float
+    heading: np.ndarray,
+    speed_lin: np.ndarray,
+    cfg: RefineConfig,
+    start_heading: float,
+    turning: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Linearisation heading (K,) [rad] and heading-cone half angles (K,) [rad] for SCP passes.
 
     The final stretch of knots where the linearisation is slower than
-    cfg.stop_freeze_speed_mps (the car is stopping) keeps the heading of the knot before it,
-    with a cone of 0: the velocity may not turn there. At low speed any lateral acceleration
+    cfg.stop_freeze_speed_mps (the car is stopping) and, given `turning` (K,) bool, does not
+    turn into the knot, keeps the heading of the knot before it, with a cone of 0: the
+    velocity may not turn there. At low speed any lateral acceleration
     is a large curvature (kappa = a_lat / v^2), which the linearised lateral rows cannot see
     when the answer brakes harder than its linearisation; a stopping car moves straight.
     Elsewhere the cone is cfg.max_heading_deviation_rad. Knot 0 never belongs to the tail;
@@ -239,6 +247,8 @@ def stopping_tail(
     k = heading.shape[0]
     cone = np.full(k, cfg.max_heading_deviation_rad)
     slow = speed_lin < cfg.stop_freeze_speed_mps
+    if turning is not None:
+        slow &= ~turning
     fast = np.nonzero(~slow)[0]
     first = max(int(fast[-1]) + 1 if fast.size else 1, 1)  # first knot of the slow tail
     if first >= k:
@@ -279,10 +289,11 @@ def relinearise(prep: PreparedSample, linearisation: Linearisation | None = None
     if linearisation.trust_region and not linearisation.own_speed:  # an SCP pass: the next
         # answer may brake further, so its lateral rows are bounded at a lower speed
         speed = cfg.scp_speed_factor * np.minimum(speed_lin, ref.speed)
-    if linearisation.own_speed:  # its turns meet the limits at its speeds: no stopping tail
-        cone_k = np.full(heading.shape, cfg.max_heading_deviation_rad)
-    else:
-        heading, cone_k = stopping_tail(heading, speed_lin, cfg, prep.start_heading)
+    turning = None  # an escape's turns meet the limits at its speeds: its tail starts after
+    if linearisation.own_speed:  # its last turn (a creeping turn has none)
+        turn = np.diff(raw, prepend=raw[0])
+        turning = np.abs((turn + np.pi) % (2 * np.pi) - np.pi) > _TURNING_RAD
+    heading, cone_k = stopping_tail(heading, speed_lin, cfg, prep.start_heading, turning)
     cone = cone_k if linearisation.heading_cone else None
     speed = np.clip(speed, prep.min_speed, prep.max_speed)
     coo0, l0, u0 = _constant_rows(layout, cfg.knot_dt_s)

@@ -21,7 +21,7 @@ import pytest
 from refine import RefineConfig, RefineInput
 from refine.checks import _overlap_batch, agent_overlap, first_overlaps, footprint_centres
 from refine.layout import SOFT_ROW_SCALE
-from refine.problem import Linearisation, prepare_sample, relinearise
+from refine.problem import Linearisation, prepare_sample, relinearise, stopping_tail
 from refine.unavoidable import _advance, _first_clear, _integrate, clear_escape
 from tests.refine import scenes
 from tests.refine.test_unavoidable import (
@@ -170,3 +170,29 @@ def test_the_fine_grid_is_tried_when_an_escape_came_late(monkeypatch, fine, afte
     inp = car_standing_on_the_ego_plan_5mps()
     assert clear_escape(inp, prepare_sample(inp, cfg).agents, cfg) is None
     assert seen == sizes
+
+
+# --- the stopping tail of an escape's linearisation
+
+
+@pytest.mark.parametrize(
+    ("speed", "turning", "first"),
+    [
+        ([5.0, 3.0, 1.0, 0.5, 0.0, 0.0], None, 2),  # braking: frozen from the first slow knot
+        ([5.0, 3.0, 1.0, 0.5, 0.0, 0.0], [False] * 6, 2),  # a straight escape: the same
+        ([0.2, 0.3, 0.4, 0.6, 0.8, 0.9], None, 1),  # creeping: frozen throughout
+        ([0.2, 0.3, 0.4, 0.6, 0.8, 0.9], [False] + [True] * 5, 6),  # a creeping turn: never
+        ([0.2, 0.3, 0.4, 0.6, 0.8, 0.9], [False, True, True, False, False, False], 3),
+    ],
+)
+def test_an_escape_is_frozen_only_after_its_last_turn(speed, turning, first) -> None:
+    """`stopping_tail`: the final knots slower than stop_freeze_speed_mps (1.5 m/s) keep the
+    heading of the knot before them with a zero cone; with `turning` (an escape, whose turns
+    meet the limits at its speeds) only those after its last turn."""
+    heading = np.linspace(0.0, 0.5, 6)
+    turn = None if turning is None else np.array(turning)
+    out, cone = stopping_tail(heading, np.array(speed), CFG, -1.0, turn)
+    assert (cone[first:] == 0.0).all() and (cone[:first] == CFG.max_heading_deviation_rad).all()
+    want = -1.0 if first == 1 else heading[first - 1]
+    np.testing.assert_array_equal(out[first:], want)
+    np.testing.assert_array_equal(out[:first], heading[:first])
