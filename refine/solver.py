@@ -252,7 +252,8 @@ class Refiner:
         next one around the previous answer (tightened where it broke a limit, the pairs it
         overlapped slotted first) until one meets every limit and, from a clear escape
         (`clear`), overlaps no agent; a feasible answer replaces `chosen` when it ranks better
-        (or when nothing was chosen). Returns (the pass to return, its iterations)."""
+        (or when nothing was chosen). Returns (the pass to return, its iterations); appends
+        the statuses."""
         cfg, iterations = self.cfg, 0
         priority = lin.priority
         for _ in range(cfg.escape_passes):
