@@ -18,13 +18,13 @@ Per sample (REFINE.md, research §2.6):
    or once a feasible answer has no fewer collision / boundary knots than the pass before
    while every pair it overlaps already has a slot;
 6. the best kinematically feasible pass comes back (fewest collision knots, then boundary
-   knots, then cost), not the last one; when no pass is feasible (the layer's contract: an
-   accepted plan meets every kinematic limit; `kinematic_fallback` false returns the last
-   accepted pass, flagged in `violations_after`) or none was accepted, the learned plan comes
-   back unchanged (`found=False`) with OSQP's status and the reason;
-7. when the chosen answer (with none feasible: the last accepted one) still overlaps a
-   predicted agent box at some knot, the ego's escapes (`refine/unavoidable.py`: brake /
-   hold / accelerate, straight and steering) are tried: with none collision free it reads
+   knots, then cost), not the last one; when no pass is feasible, not even those of 7 (the
+   layer's contract: an accepted plan meets every kinematic limit; `kinematic_fallback` false
+   returns the last accepted pass, flagged in `violations_after`) or none was accepted, the
+   learned plan comes back unchanged (`found=False`) with OSQP's status and the reason;
+7. when the chosen answer still overlaps a predicted agent box at some knot, or no pass met
+   the limits, the ego's escapes (`refine/unavoidable.py`: brake / hold / accelerate,
+   straight and steering) are tried: an answer that overlaps with none collision free reads
    "collision unavoidable"; up to cfg.escape_passes more passes start from the first clear
    escape (or, with none clear and no feasible pass, from the brake): linearised along it at
    its own speeds (trust region around it, every overlapped pair slotted first), then around
@@ -205,8 +205,8 @@ class Refiner:
         chosen = best if (best is not None or cfg.kinematic_fallback) else last
         unavoidable = False
         answer = chosen if chosen is not None else last  # with none feasible: the last one
-        if answer is not None and answer.report.collides:
-            escape = clear_escape(inp, prep.agents, cfg)
+        if answer is not None and (answer.report.collides or chosen is None):
+            escape = clear_escape(inp, prep.agents, cfg)  # (none: any collision unavoidable)
             unavoidable = escape is None
             start = escape
             if escape is None and chosen is None:  # no pass met the limits: along the brake

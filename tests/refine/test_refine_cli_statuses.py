@@ -67,8 +67,9 @@ def test_console_statuses_and_fallbacks_are_what_the_file_holds(val, tmp_path, c
     plans = _stretched(cv, tmp_path / "fast.jsonl", 150.0)
     out = tmp_path / "refined.jsonl"
     capsys.readouterr()
+    # escape_passes=0: no passes from the brake, which would make these plans feasible
     assert main(["refine", "--data", str(cache.path), "--plans", str(plans),
-                 "--out", str(out)]) == 0  # fmt: skip
+                 "--out", str(out), "escape_passes=0"]) == 0  # fmt: skip
     printed = capsys.readouterr().out
     _, refined = read_plans(out)
     in_file = Counter(status_kind(r.refine_status or "") for r in refined)

@@ -9,8 +9,8 @@ it as such. A stopped car 12 m ahead with no collision rows (collision_slots 0) 
 (braking clears it): "collision not avoided". A stopped car 18 m ahead at 10 m/s is inside the
 braking distance: only a swerve clears it, on an open road, not in a 4 m wide lane; the
 escape passes follow the swerve. Every escape meets the kinematic limits at its knots. A
-creeping ego whose single pass breaks the curvature limit next to a car on it gets a pass
-along the brake instead of a fallback.
+creeping ego whose single pass breaks the curvature limit gets a pass along the brake
+instead of a fallback, with or without a car on it.
 """
 
 from __future__ import annotations
@@ -311,21 +311,18 @@ def zigzag_crawl_from_rest(**fields) -> RefineInput:
 
 
 @pytest.mark.parametrize("on_ego", [False, True], ids=["no agents", "a car on the ego"])
-def test_no_feasible_pass_that_collides_is_followed_by_a_pass_along_the_brake(on_ego) -> None:
+def test_no_feasible_pass_is_followed_by_a_pass_along_the_brake(on_ego) -> None:
     """One SCP pass (scp_passes 1) breaks the curvature limit: without escape passes the
-    learned plan comes back (a fallback). With a car on the ego (no escape clear) the pass
-    from the braking escape meets every limit: "collision unavoidable", not a fallback;
-    without agents nothing collides and the fallback stays (an escape is no way to fix a
-    plan the limits forbid)."""
+    learned plan comes back (a fallback). With them the pass from the braking escape meets
+    every limit: "solved" without agents, "collision unavoidable" with a car on the ego (no
+    escape clear), not a fallback."""
     inp = zigzag_crawl_from_rest(**(scenes.stopped_agent(0.0, scenes.EGO_AHEAD_M) if on_ego
                                     else {}))  # fmt: skip
     without = Refiner(RefineConfig(scp_passes=1, escape_passes=0)).refine(inp)
     assert not without.found and "curvature" in without.fallback_reason
     res = Refiner(RefineConfig(scp_passes=1)).refine(inp)
-    if not on_ego:
-        assert not res.found and res.scp_passes == 1
-        return
-    assert res.found and res.status == STATUS, (res.status, res.fallback_reason)
+    want = STATUS if on_ego else "solved"
+    assert res.found and res.status == want, (res.status, res.fallback_reason)
     assert res.scp_passes == 2
     assert not check_kinematics(scenes.states_dense(res), CFG.limits).any_violation
 
