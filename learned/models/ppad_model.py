@@ -14,7 +14,8 @@ Losses (`PPAD.loss`, eq. 5-8):
   with their mode confidences, the detection scores and classes and the predicted map
   (camera), or the GT boxes and map with the predicted forecasts (oracle);
 - the noisy branch (training only): the planner run again with the GT ego positions plus
-  noise as the start of each step, supervised with the same terms.
+  noise as the start of each step, supervised with the same terms: L1 on its offsets, the
+  constraint terms on the positions it reaches (noisy start + offset).
 """
 
 from __future__ import annotations
@@ -221,8 +222,9 @@ class PPAD(nn.Module):
                 else self._gt_scene(batch, out.noisy)
             )
             noisy = planning_loss(
-                out.noisy.ego_offsets, **noisy_scene._asdict(), batch=batch, cfg=cfg.planning_loss
-            )
+                out.noisy.ego_offsets, **noisy_scene._asdict(), batch=batch, cfg=cfg.planning_loss,
+                ego_start_xy=out.noisy.ego_start_xy,  # the positions reached from the noisy starts
+            )  # fmt: skip
             terms |= {f"noisy_{k}": w.noisy * v for k, v in noisy.items()}
         total = torch.stack(list(terms.values())).sum()
         return LossOutput(total, terms)

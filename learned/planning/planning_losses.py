@@ -86,12 +86,17 @@ def planning_loss(
     cfg: PlanningLossConfig,
     *,
     agent_step_valid: torch.Tensor | None = None,
+    ego_start_xy: torch.Tensor | None = None,
 ) -> dict[str, torch.Tensor]:
     """L_Plan + L_C of eq. 6-7 for one branch (clean or noisy), each term already weighted.
 
     ego_offsets: (B, 3, T, 2) [m] per-step offsets in `Command` order; the constraint terms
     use the GT command's plan, cumulated from the origin, on the steps valid in
-    `batch.ego_fut_valid`. Perception inputs: see `LossScene` (`planning_loss(off,
+    `batch.ego_fut_valid`. ego_start_xy: optional (B, 3, T, 2) [m] where each step starts
+    (the noisy branch: the noisy GT positions, `PredictionPlanningOutput.ego_start_xy`): the
+    constraint terms then use ego_start_xy + ego_offsets, the positions that branch reaches,
+    while the L1 term stays on the offsets (§3.4: the offset to the next GT waypoint whatever
+    the noisy start). Perception inputs: see `LossScene` (`planning_loss(off,
     **gt_scene_for_losses(batch)._asdict(), batch=batch, cfg=cfg)` for the ground truth).
     Returns () tensors 'plan_l1', 'plan_collision' (CA or VAD per `use_ca_collision`),
     'plan_boundary', 'plan_direction'; their sum is L_C + L_Plan, so the model forms eq. 8 as
@@ -100,6 +105,9 @@ def planning_loss(
     _check_plans(ego_offsets, batch)
     rows = torch.arange(ego_offsets.shape[0], device=ego_offsets.device)
     plan = ego_offsets[rows, batch.command].cumsum(dim=1)  # (B, T, 2)
+    if ego_start_xy is not None:
+        expect_shape("ego_start_xy", ego_start_xy, tuple(ego_offsets.shape))
+        plan = ego_start_xy[rows, batch.command].to(plan.dtype) + ego_offsets[rows, batch.command]
     steps = batch.ego_fut_valid.to(plan.device)
     collision = ca_collision_loss if cfg.use_ca_collision else vad_collision_loss
     col = collision(

@@ -220,3 +220,26 @@ def test_overfitting_one_tiny_world_batch_lowers_every_loss_term(tiny_caches) ->
     assert {"det_cls", "map_pts", "motion_traj", "plan_l1"} <= set(active)
     worse = {k: (first[k], last[k]) for k in active if not last[k] < first[k]}
     assert not worse, f"terms that did not go down: {worse}"
+
+
+def test_the_noisy_branch_is_constrained_from_its_noisy_starts(monkeypatch) -> None:
+    """The clean branch's constraint terms see its offsets cumulated from the origin; the noisy
+    branch's see the positions it reaches: each step's noisy start plus its offset."""
+    import learned.models.ppad_model as ppad_model
+
+    seen: list[torch.Tensor | None] = []
+    real = ppad_model.planning_loss
+
+    def recording(*args, **kwargs):
+        seen.append(kwargs.get("ego_start_xy"))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(ppad_model, "planning_loss", recording)
+    torch.manual_seed(0)
+    model = PPAD(small_cfg(TINY, "model.ppad.perception=oracle")).train()
+    batch = scene_batch(2, images=False)
+    out = model(batch)
+    model.loss(batch, out)
+    assert len(seen) == 2 and seen[0] is None
+    assert seen[1] is out.noisy.ego_start_xy
+    assert not torch.allclose(out.noisy.ego_start_xy[:, :, 1:], out.noisy.ego_plans[:, :, :-1])

@@ -323,3 +323,26 @@ def test_config_is_validated_and_bad_shapes_are_named():
         collision(straight_plan(), torch.zeros(1, 2, 3, T, 2), logits=torch.zeros(1, 2))
     with pytest.raises(ValueError, match="ego_offsets"):
         plan_l1_loss(torch.zeros(1, 2, T, 2), make_batch())
+
+
+def test_the_noisy_branch_is_constrained_where_it_goes():
+    """With ego_start_xy the constraint terms see start + offset, the L1 term the offsets:
+    the starts the offsets cumulate to give the default terms; starts 0.2 m nearer the
+    boundary at x = 0.4 (0.2 m left of it) raise the boundary term from 0.6 to 0.8 and leave
+    the L1 term at 0 (the offsets still match the GT's)."""
+    batch = _scene_batch()
+    offsets = _offsets(straight_plan())
+    scene = gt_scene_for_losses(batch)._asdict()
+    base = planning_loss(offsets, **scene, batch=batch, cfg=CFG)
+    start = (offsets.cumsum(dim=2) - offsets).detach()  # where each step starts
+    same = planning_loss(offsets, **scene, batch=batch, cfg=CFG, ego_start_xy=start)
+    for name, value in base.items():
+        assert same[name].item() == pytest.approx(value.item(), abs=1e-6), name
+    nearer = start + torch.tensor([0.2, 0.0])
+    moved = planning_loss(offsets, **scene, batch=batch, cfg=CFG, ego_start_xy=nearer)
+    assert moved["plan_boundary"].item() == pytest.approx(0.8)
+    assert moved["plan_l1"].item() == pytest.approx(0.0, abs=1e-6)
+    moved["plan_boundary"].backward()
+    assert offsets.grad[0, Command.STRAIGHT].abs().sum() > 0
+    with pytest.raises(ValueError, match="ego_start_xy: expected shape"):
+        planning_loss(offsets, **scene, batch=batch, cfg=CFG, ego_start_xy=start[:, :2])
