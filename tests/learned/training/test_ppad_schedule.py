@@ -49,6 +49,24 @@ def test_stage_configs_change_only_the_schedule_switches(name: str) -> None:
     assert s2["model.ppad.weights.plan"] == e2e["model.ppad.weights.plan"] > 0
 
 
+def test_the_papers_best_schedule_is_60_epochs_then_12_with_noisy_trajectories() -> None:
+    """Table 1's second PPAD row: the whole network without the noisy branch for 60 epochs,
+    then 12 epochs with it, from that run's weights; nothing else differs from ppad_paper."""
+    e2e, first, tune = _load("ppad_paper"), _load("ppad_paper_e2e60"), _load("ppad_paper_noisy12")
+    assert set(first) == set(e2e) == set(tune)
+    assert {k for k in e2e if first[k] != e2e[k]} == {
+        "model.ppad.weights.noisy",
+        "model.ppad.noisy_trajectory.enabled",
+        "output_dir",
+    }
+    assert {k for k in e2e if tune[k] != e2e[k]} == {
+        "schedule.max_epochs", "init_from", "output_dir"}  # fmt: skip
+    assert first["schedule.max_epochs"] == 60 and tune["schedule.max_epochs"] == 12
+    assert first["model.ppad.weights.noisy"] == 0.0 < tune["model.ppad.weights.noisy"]
+    assert not first["model.ppad.noisy_trajectory.enabled"]
+    assert tune["model.ppad.noisy_trajectory.enabled"] and tune["init_from"] == first["output_dir"]
+
+
 def test_stage_two_starts_from_the_weights_stage_one_trained(tiny_caches, tmp_path) -> None:
     quiet = ["logging.val_every=0", "logging.log_every=1", "logging.checkpoint_every=0"]
     first = train(_cfg(CONFIGS / "ppad_tiny_stage1.yaml", tiny_caches, tmp_path / "s1",
