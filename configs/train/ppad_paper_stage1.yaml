@@ -34,7 +34,7 @@ model:
           y_range_m: [-30.0, 30.0] # [m] BEV extent, y (forward)
           bev_h: 200 # [cells] along y
           bev_w: 200 # [cells] along x
-          pillar_z_m: [-1.8, -0.6, 0.6, 1.8] # [m] pillar heights projected into the cameras (ground ~ -1.84)
+          pillar_z_m: [-1.5, -0.5, 0.5, 1.5] # [m] pillar heights projected into the cameras (ground ~ -1.84; VAD's 4 points over z -2..2)
         embed_dims: 256 # [channels] C
         num_layers: 6 # [-] decoder / encoder layers
         num_heads: 8 # [-] attention heads
@@ -126,7 +126,8 @@ model:
       direction_dist_thresh_m: 2.0
       static_motion_thresh_m: 1.0
     weights:
-      agent: 1.0 # [-] lambda_1 (detection + motion)
+      agent: 1.0 # [-] lambda_1 on detection
+      motion: 1.0 # [-] lambda_1 on motion
       map: 1.0
       plan: 0.0 # [-] zeta_1 (clean branch)
       noisy: 0.0 # [-] zeta_2 (noisy branch)

@@ -1,7 +1,7 @@
 # TrainConfig (learned/training/train_config.py): `ppad_paper` (configs/train/ppad_paper.yaml), stage 2 of VAD's
 # two-stage schedule: every loss, starting from stage 1's weights (init_from: its run
-# directory, the latest checkpoint), 12 epochs, perception weights lambda_1 / lambda_2
-# lowered to 0.5 (VAD lowers them in stage 2; 0.5 is this project's choice). Run after
+# directory, the latest checkpoint), 12 epochs, the detection and map weights
+# (lambda_1 on detection, lambda_2) lowered to 0.4 and motion kept at 1, as in VAD's stage 2. Run after
 #   ppad train --config configs/train/ppad_paper_stage1.yaml
 model:
   name: ppad # ego_mlp | ppad
@@ -34,7 +34,7 @@ model:
           y_range_m: [-30.0, 30.0] # [m] BEV extent, y (forward)
           bev_h: 200 # [cells] along y
           bev_w: 200 # [cells] along x
-          pillar_z_m: [-1.8, -0.6, 0.6, 1.8] # [m] pillar heights projected into the cameras (ground ~ -1.84)
+          pillar_z_m: [-1.5, -0.5, 0.5, 1.5] # [m] pillar heights projected into the cameras (ground ~ -1.84; VAD's 4 points over z -2..2)
         embed_dims: 256 # [channels] C
         num_layers: 6 # [-] decoder / encoder layers
         num_heads: 8 # [-] attention heads
@@ -126,8 +126,9 @@ model:
       direction_dist_thresh_m: 2.0
       static_motion_thresh_m: 1.0
     weights:
-      agent: 0.5 # [-] lambda_1 (detection + motion)
-      map: 0.5
+      agent: 0.4 # [-] lambda_1 on detection
+      motion: 1.0 # [-] lambda_1 on motion
+      map: 0.4
       plan: 0.6 # [-] zeta_1 (clean branch)
       noisy: 0.4 # [-] zeta_2 (noisy branch)
     noisy_trajectory:

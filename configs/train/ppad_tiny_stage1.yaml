@@ -126,7 +126,8 @@ model:
       direction_dist_thresh_m: 2.0
       static_motion_thresh_m: 1.0
     weights:
-      agent: 1.0 # [-] lambda_1 (detection + motion)
+      agent: 1.0 # [-] lambda_1 on detection
+      motion: 1.0 # [-] lambda_1 on motion
       map: 1.0
       plan: 0.0 # [-] zeta_1 (clean branch)
       noisy: 0.0 # [-] zeta_2 (noisy branch)

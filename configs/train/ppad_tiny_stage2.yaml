@@ -1,7 +1,7 @@
 # TrainConfig (learned/training/train_config.py): `ppad_tiny` (configs/train/ppad_tiny.yaml), stage 2 of VAD's
 # two-stage schedule: every loss, starting from stage 1's weights (init_from: its run
-# directory, the latest checkpoint), the remaining 400 steps, perception weights lambda_1 / lambda_2
-# lowered to 0.5 (VAD lowers them in stage 2; 0.5 is this project's choice). Run after
+# directory, the latest checkpoint), the remaining 400 steps, the detection and map weights
+# (lambda_1 on detection, lambda_2) lowered to 0.4 and motion kept at 1, as in VAD's stage 2. Run after
 #   ppad train --config configs/train/ppad_tiny_stage1.yaml
 model:
   name: ppad # ego_mlp | ppad
@@ -126,8 +126,9 @@ model:
       direction_dist_thresh_m: 2.0
       static_motion_thresh_m: 1.0
     weights:
-      agent: 0.5 # [-] lambda_1 (detection + motion)
-      map: 0.5
+      agent: 0.4 # [-] lambda_1 on detection
+      motion: 1.0 # [-] lambda_1 on motion
+      map: 0.4
       plan: 0.6 # [-] zeta_1 (clean branch)
       noisy: 0.4 # [-] zeta_2 (noisy branch)
     noisy_trajectory:

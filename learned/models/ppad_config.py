@@ -38,16 +38,18 @@ __all__ = ["LossWeights", "NoisyTrajectoryConfig", "PPADConfig"]
 
 @dataclass(frozen=True)
 class LossWeights:
-    """agent / map: lambda_1 / lambda_2 of eq. 5 (detection + motion, map); plan / noisy:
-    zeta_1 / zeta_2 of eq. 8 (the clean and the noisy planning branch)."""
+    """agent / motion / map: lambda_1 of eq. 5 on the detection and on the motion terms (one
+    lambda_1 in the paper; VAD's stage 2 lowers detection and map, not motion), lambda_2
+    (map); plan / noisy: zeta_1 / zeta_2 of eq. 8 (the clean and the noisy planning branch)."""
 
     agent: float = 1.0
+    motion: float = 1.0
     map: float = 1.0
     plan: float = 0.6
     noisy: float = 0.4
 
     def __post_init__(self) -> None:
-        for name in ("agent", "map", "plan", "noisy"):
+        for name in ("agent", "motion", "map", "plan", "noisy"):
             if getattr(self, name) < 0:
                 raise ValueError(f"LossWeights.{name} must be >= 0, got {getattr(self, name)}")
 

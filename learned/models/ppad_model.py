@@ -210,7 +210,7 @@ class PPAD(nn.Module):
             plan.agent_offsets, plan.agent_mode_logits, batch_idx, pred_idx, gt_idx, batch,
             cfg.motion_loss,
         )  # fmt: skip
-        terms |= {k: w.agent * v for k, v in mot.items()}
+        terms |= {k: w.motion * v for k, v in mot.items()}
         clean = planning_loss(
             plan.ego_offsets, **scene._asdict(), batch=batch, cfg=cfg.planning_loss
         )

@@ -243,3 +243,20 @@ def test_the_noisy_branch_is_constrained_from_its_noisy_starts(monkeypatch) -> N
     assert len(seen) == 2 and seen[0] is None
     assert seen[1] is out.noisy.ego_start_xy
     assert not torch.allclose(out.noisy.ego_start_xy[:, :, 1:], out.noisy.ego_plans[:, :, :-1])
+
+
+def test_detection_and_motion_have_their_own_lambda_1() -> None:
+    """VAD's stage 2 lowers detection (and map), not motion: weights.agent scales the
+    detection terms, weights.motion the motion terms, each alone."""
+    torch.manual_seed(0)
+    base = small_cfg(TINY)
+    model = PPAD(base).eval()
+    batch = scene_batch(2, images=True)
+    out = model(batch)
+    ones = model.loss(batch, out).terms
+    model.cfg = replace(base, weights=LossWeights(agent=0.4, motion=2.0))
+    scaled = model.loss(batch, out).terms
+    for name, value in ones.items():
+        factor = 0.4 if name.startswith("det_") else 2.0 if name.startswith("motion_") else 1.0
+        torch.testing.assert_close(scaled[name], factor * value, msg=name)
+    assert any(k.startswith("det_") for k in ones) and any(k.startswith("motion_") for k in ones)

@@ -47,6 +47,9 @@ def test_stage_configs_change_only_the_schedule_switches(name: str) -> None:
     assert not s1["model.ppad.noisy_trajectory.enabled"]
     assert s2["init_from"] == s1["output_dir"]
     assert s2["model.ppad.weights.plan"] == e2e["model.ppad.weights.plan"] > 0
+    # VAD's stage 2: detection and map x 0.4, motion as in stage 1
+    assert s2["model.ppad.weights.agent"] == s2["model.ppad.weights.map"] == 0.4
+    assert s2["model.ppad.weights.motion"] == e2e["model.ppad.weights.motion"] == 1.0
 
 
 def test_the_papers_best_schedule_is_60_epochs_then_12_with_noisy_trajectories() -> None:
