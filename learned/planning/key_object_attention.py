@@ -17,10 +17,14 @@ Choices where the paper is silent:
   over its points.
 - Masks are computed under `torch.no_grad` from detached positions: they select keys and carry
   no gradient (positions reach the loss through the predicted offsets instead).
-- A query never attends to nothing (a fully masked row gives NaN in softmax): if no valid key
-  lies within s, the row falls back to all valid keys; if a sample has no valid key at all,
-  the row attends to all keys (so the softmax is defined) and `KeyObjectAttention` returns 0
-  for that sample's queries, i.e. no information from padding.
+- A range with no valid key within s takes nothing from the scene: the row attends to a zero
+  pad key (feature and position 0, so its value is the layer's value bias), as VAD pads its
+  empty key sets, never to keys outside the range (a global fallback would make the 7.5 m
+  layer a second global one whenever nothing is near: on 80 demo val samples at t = 0 the
+  ego's 7.5 m layer had no key in range in 39% of the samples, the 15 m one in 8%). The pad
+  is open only in such rows, so a row with a key in range is the plain masked attention. A
+  sample with no valid key at all gets 0 from `KeyObjectAttention` (no information from
+  padding).
 - Algorithm 1 expands the mask to the heads with `repeat(num_head, 1, 1)`, which mixes up the
   (batch, head) order of `nn.MultiheadAttention` for a batch > 1; here every head of sample b
   reads sample b's mask (`nn.MultiheadAttention`'s `repeat_interleave` order).
@@ -104,16 +108,11 @@ def _masks_from_distances(
     precomputed (B, Lq, Lk) distances (None: every range is inf)."""
     b, lk = key_valid.shape
     invalid = ~key_valid[:, None, None, :]  # (B, 1, 1, Lk)
-    shape = (b, len(ranges_m), num_queries, lk)
     if dist is None:
-        mask = invalid.expand(shape)
-    else:  # an inf range masks no valid key (dist > inf is False), the plain validity mask
-        limits = dist.new_tensor(ranges_m)[:, None, None]  # (R, 1, 1)
-        mask = (dist[:, None] > limits) | invalid
-        empty = mask.all(dim=-1, keepdim=True)  # nothing valid within range: all valid keys
-        mask = torch.where(empty, invalid, mask)
-    no_valid = invalid.all(dim=-1, keepdim=True)  # (B, 1, 1, 1) no valid key at all: all keys
-    return mask & ~no_valid
+        return invalid.expand(b, len(ranges_m), num_queries, lk)
+    # an inf range masks no valid key (dist > inf is False): the plain validity mask
+    limits = dist.new_tensor(ranges_m)[:, None, None]  # (R, 1, 1)
+    return (dist[:, None] > limits) | invalid
 
 
 @torch.no_grad()
@@ -124,10 +123,9 @@ def key_object_mask(
 
     query_xy: (B, Lq, 2) [m] query positions; key_xy: (B, Lk, 2) [m] key positions or
     (B, Lk, P, 2) [m] key points (distance = min over points); max_dist_m: s [m] (> 0, inf
-    allowed); key_valid: (B, Lk) bool. A key is masked when it is invalid or farther than s.
-    Computed without gradients from detached positions. No row is ever fully masked: a row
-    with no valid key within s is the validity mask alone; if a sample has no valid key at
-    all, its rows mask nothing (`KeyObjectAttention` then zeroes those queries' outputs).
+    allowed); key_valid: (B, Lk) bool. A key is masked when it is invalid or farther than s,
+    so a row with no valid key within s is all True (`KeyObjectAttention` gives it the pad
+    key). Computed without gradients from detached positions.
     """
     return key_object_masks(query_xy, key_xy, (max_dist_m,), key_valid)[:, 0]
 
@@ -209,7 +207,8 @@ class KeyObjectAttention(nn.Module):
         key_pos: (B, Lq, C) / (B, Lk, C) positional embeddings added to query / key; masks:
         `range_masks(query_xy, key_xy, key_valid)` when the caller has it already (a caller
         whose queries share keys with another module's computes them once), else None.
-        Queries of a sample without any valid key get 0.
+        Rows with no valid key within a range attend to a zero pad key in that range;
+        queries of a sample without any valid key get 0.
         """
         c = self.embed_dims
         if query.ndim != 3 or query.shape[2] != c:
@@ -231,9 +230,14 @@ class KeyObjectAttention(nn.Module):
                 f"masks must be bool of shape ({b}, {len(self.ranges_m)}, {lq}, {key.shape[1]}), "
                 f"got {masks.dtype} {tuple(masks.shape)}"
             )
-        # sum_{s in S} MHCA_s(q, k, M(p_q, p_k, s)), the R layers in one batched attention
+        # sum_{s in S} MHCA_s(q, k, M(p_q, p_k, s)), the R layers in one batched attention,
+        # with a zero pad key open only in the rows that have no key in range
         layers = cast(list[nn.MultiheadAttention], list(self.attentions))
         dropout_p = layers[0].dropout if self.training else 0.0
-        out = summed_attention(layers, q, k, key, masks, dropout_p)
+        pad = key.new_zeros(b, 1, c)
+        open_pad = masks.all(dim=-1, keepdim=True)  # (B, R, Lq, 1)
+        masks = torch.cat([masks, ~open_pad], dim=-1)
+        out = summed_attention(layers, q, torch.cat([k, pad], 1), torch.cat([key, pad], 1),
+                               masks, dropout_p)  # fmt: skip
         no_key = ~key_valid.any(dim=1)[:, None, None]  # (B, 1, 1)
         return out.masked_fill(no_key, 0.0)

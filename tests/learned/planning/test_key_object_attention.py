@@ -1,6 +1,6 @@
 """Key-object masks and attention (paper §3.3, Algorithm 1): masks against a brute-force
-distance check, the never-empty fallback, no gradients through masks, and the (inf,) case as
-plain masked cross-attention."""
+distance check, the zero pad key of a range with nothing in it (never a global fallback), no
+gradients through masks, and the (inf,) case as plain masked cross-attention."""
 
 from __future__ import annotations
 
@@ -29,13 +29,11 @@ def _positions(gen: torch.Generator, b: int, lq: int, lk: int, points: int | Non
 
 
 def _brute_force_mask(q, k, max_dist, valid) -> list[list[list[bool]]]:
-    """The documented rule with Python loops: masked = invalid or farther than max_dist; a
-    row with nothing left keeps the valid keys; a sample without valid keys masks nothing."""
+    """The documented rule with Python loops: masked = invalid or farther than max_dist."""
     b, lq, lk = q.shape[0], q.shape[1], valid.shape[1]
     pts = k if k.ndim == 4 else k[:, :, None]
     out = []
     for bi in range(b):
-        any_valid = any(bool(valid[bi, j]) for j in range(lk))
         rows = []
         for i in range(lq):
             qx, qy = float(q[bi, i, 0]), float(q[bi, i, 1])
@@ -43,13 +41,20 @@ def _brute_force_mask(q, k, max_dist, valid) -> list[list[list[bool]]]:
             for j in range(lk):
                 d = min(math.hypot(qx - float(p[0]), qy - float(p[1])) for p in pts[bi, j].tolist())
                 row.append((not bool(valid[bi, j])) or d > max_dist)
-            if all(row):
-                row = [not bool(valid[bi, j]) for j in range(lk)]
-            if not any_valid:
-                row = [False] * lk
             rows.append(row)
         out.append(rows)
     return out
+
+
+def mha_with_pad(attn, q, k, v, mask):
+    """`attn` (an nn.MultiheadAttention) with a zero pad key appended, open only in the rows
+    of mask (B, Lq, Lk) that mask every key: the documented rule written out."""
+    b = mask.shape[0]
+    pad = q.new_zeros(b, 1, q.shape[2])
+    full = torch.cat([mask, ~mask.all(dim=-1, keepdim=True)], dim=-1)
+    heads = full.repeat_interleave(attn.num_heads, dim=0)
+    return attn(q, torch.cat([k, pad], 1), torch.cat([v, pad], 1), attn_mask=heads,
+                need_weights=False)[0]  # fmt: skip
 
 
 @pytest.mark.parametrize("points", [None, 3])
@@ -70,22 +75,34 @@ def test_distances_use_the_nearest_point():
     assert torch.allclose(key_distances(q, k), torch.tensor([[[5.0, 1.0]]]))
 
 
-def test_masks_never_empty_and_outputs_finite():
+def test_an_empty_range_attends_to_the_zero_pad_key():
+    """A query with no valid key within 1 m takes from that range the pad key's value alone
+    (out_proj(value bias)), whatever the keys beyond it hold; the outputs stay finite; a
+    sample with no valid key at all gets 0."""
     gen = torch.Generator().manual_seed(3)
     torch.manual_seed(0)
-    koa = KeyObjectAttention(C, HEADS, (math.inf, 15.0, 7.5, 1.0)).eval()
+    koa = KeyObjectAttention(C, HEADS, (1.0,)).eval()
+    attn = koa.attentions[0]
+    c = C
+    pad_value = attn.out_proj(attn.in_proj_bias[2 * c :][None])[0]  # zero key, zero value
+    empty_rows = 0
     for trial in range(10):
         points = None if trial % 2 else 4
         q_xy, k_xy, valid = _positions(gen, 4, 7, 5, points)
         valid[0] = False
         valid[1] = torch.arange(5) == trial % 5  # a single valid key
-        for s in koa.ranges_m:
-            assert not key_object_mask(q_xy, k_xy, s, valid).all(dim=-1).any()
+        mask = key_object_mask(q_xy, k_xy, 1.0, valid)
         query, key = torch.randn(4, 7, C), torch.randn(4, 5, C)
         out = koa(query, key, q_xy, k_xy, valid)
+        other = koa(query, torch.randn(4, 5, C), q_xy, k_xy, valid)
         assert out.shape == (4, 7, C) and torch.isfinite(out).all()
         assert (out[0] == 0).all()  # no valid key at all: zero output, not NaN
-        assert (out[1:].abs().sum(-1) > 0).all()
+        empty = mask.all(dim=-1)
+        empty[0] = False
+        empty_rows += int(empty.sum())
+        torch.testing.assert_close(out[empty], pad_value.expand(int(empty.sum()), c))
+        torch.testing.assert_close(other[empty], out[empty])  # nothing from keys out of range
+    assert empty_rows > 50
 
 
 def test_no_gradient_flows_through_the_masks():
@@ -140,9 +157,8 @@ def test_batched_masks_keep_the_head_order():
             mask = torch.tensor(
                 _brute_force_mask(q_xy[b : b + 1], k_xy[b : b + 1], s, valid[b : b + 1])
             )
-            want = (
-                want + attn(query[b : b + 1], key[b : b + 1], key[b : b + 1], attn_mask=mask[0])[0]
-            )
+            one = key[b : b + 1]
+            want = want + mha_with_pad(attn, query[b : b + 1], one, one, mask)
         assert torch.allclose(single, want, atol=1e-6)
 
 
@@ -167,12 +183,11 @@ def test_invalid_arguments_raise():
 
 def _per_range_loop(koa, query, key, q_xy, k_xy, valid, q_pos, k_pos):
     """The sum over ranges written out: one nn.MultiheadAttention call per range with its mask
-    expanded to the heads (the original implementation)."""
+    (and the pad key) expanded to the heads (the original implementation)."""
     q, k = query + q_pos, key + k_pos
     out = torch.zeros_like(query)
     for s, attn in zip(koa.ranges_m, koa.attentions, strict=True):
-        mask = key_object_mask(q_xy, k_xy, s, valid).repeat_interleave(koa.num_heads, dim=0)
-        out = out + attn(q, k, key, attn_mask=mask, need_weights=False)[0]
+        out = out + mha_with_pad(attn, q, k, key, key_object_mask(q_xy, k_xy, s, valid))
     return torch.where(valid.any(dim=1)[:, None, None], out, torch.zeros_like(out))
 
 

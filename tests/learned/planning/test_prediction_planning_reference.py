@@ -14,6 +14,7 @@ from learned.perception.bev_grid import xy_to_normalised
 from learned.planning.key_object_attention import key_object_mask
 from learned.planning.prediction_planning import InteractionConfig, PredictionPlanning
 from learned.planning.scene_tokens import SceneTokens
+from tests.learned.planning.test_key_object_attention import mha_with_pad
 from tests.learned.planning.test_prediction_planning import (
     C,
     K,
@@ -31,8 +32,7 @@ def _reference_key_object_attention(koa, query, key, query_xy, key_xy, key_valid
     out = torch.zeros_like(query)
     for s, attn in zip(koa.ranges_m, koa.attentions, strict=True):
         mask = key_object_mask(query_xy, key_xy, s, key_valid)
-        heads_mask = mask.repeat_interleave(koa.num_heads, dim=0)  # (B * heads, Lq, Lk)
-        out = out + attn(q, k, key, attn_mask=heads_mask, need_weights=False)[0]
+        out = out + mha_with_pad(attn, q, k, key, mask)  # a range with no key: the pad key
     return torch.where(key_valid.any(dim=1)[:, None, None], out, torch.zeros_like(out))
 
 
