@@ -319,11 +319,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     p.set_defaults(func=cmd_export)
 
+    from ppad_opt.ablate.cli_ablate import add_ablate_parser
     from ppad_opt.closedloop.cli_closedloop import add_closedloop_parser
     from ppad_opt.jobs.cli_bench import add_bench_parser
 
     add_bench_parser(sub)
     add_closedloop_parser(sub)
+    add_ablate_parser(sub)
     return parser
 
 

@@ -78,7 +78,9 @@ model:
       num_iterations: 6 # [-] prediction-planning iterations (6, 3 or 2; Table 6)
       key_object_attention: true # hierarchical key-object masks (Table 4)
       key_object_ranges_m: [.inf, 15.0, 7.5] # [m] mask ranges (paper: inf, 15, 7.5)
+      key_object_shared_layers: false # one attention layer for all ranges (true) or one per range
       interactions:
+        agent_agent: true # agents <- agents self-attention in each prediction process
         ego_agent: true # EA interaction (Table 5)
         map: true
         bev: true # BEV interaction (Table 5)

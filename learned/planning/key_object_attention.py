@@ -8,11 +8,15 @@ operator M of §3.2.2 / Algorithm 1; `KeyObjectAttention` is the sum over ranges
 
 Choices where the paper is silent:
 
-- One `nn.MultiheadAttention` per range. Algorithm 1 shows a single `layer` for one range;
-  eq. 1 sums one MHCA per range, and a separate layer per range lets each range learn what to
-  take from its scale (the "hierarchical" reading). With `ranges_m=(inf,)` the module is one
-  plain cross-attention that only masks invalid keys (the "no key-object attention" ablation,
-  Table 4 rows 2 and 4).
+- One `nn.MultiheadAttention` per range by default. Algorithm 1 shows a single `layer` for
+  one range; eq. 1 sums one MHCA per range, and a separate layer per range lets each range
+  learn what to take from its scale (the "hierarchical" reading). That multiplies the
+  attention parameters by the number of ranges, so an ablation against one range also
+  changes the capacity; `shared=True` runs every range through one layer (the same weights,
+  R masks, the R outputs summed), the other reading of Algorithm 1, with the parameters of
+  the single-range module. With `ranges_m=(inf,)` the module is one plain cross-attention
+  that only masks invalid keys (the "no key-object attention" ablation, Table 4 rows 2 and
+  4).
 - The distance of a key given as several points (a map polyline, (B, Lk, P, 2)) is the minimum
   over its points.
 - Masks are computed under `torch.no_grad` from detached positions: they select keys and carry
@@ -153,8 +157,9 @@ class KeyObjectAttention(nn.Module):
     """sum over ranges s of MHCA_s(query, key, M(query_xy, key_xy, s)) (eq. 1 / 3).
 
     embed_dims: C; num_heads: heads of each `nn.MultiheadAttention`; ranges_m: the distance
-    set S [m] (paper: inf, 15, 7.5), one attention layer per range; dropout: on the attention
-    weights (`nn.MultiheadAttention`'s dropout).
+    set S [m] (paper: inf, 15, 7.5); dropout: on the attention weights
+    (`nn.MultiheadAttention`'s dropout); shared: one attention layer for every range instead
+    of one per range (module docstring).
     """
 
     def __init__(
@@ -163,6 +168,7 @@ class KeyObjectAttention(nn.Module):
         num_heads: int,
         ranges_m: Sequence[float] = (math.inf, 15.0, 7.5),
         dropout: float = 0.0,
+        shared: bool = False,
     ) -> None:
         super().__init__()
         ranges = tuple(float(r) for r in ranges_m)
@@ -173,8 +179,10 @@ class KeyObjectAttention(nn.Module):
         self.embed_dims = embed_dims
         self.num_heads = num_heads
         self.ranges_m = ranges
+        self.shared = shared
         self.attentions = nn.ModuleList(
-            cross_attention(embed_dims, num_heads, dropout) for _ in ranges
+            cross_attention(embed_dims, num_heads, dropout)
+            for _ in (ranges[:1] if shared else ranges)
         )
 
     def range_masks(
@@ -233,6 +241,8 @@ class KeyObjectAttention(nn.Module):
         # sum_{s in S} MHCA_s(q, k, M(p_q, p_k, s)), the R layers in one batched attention,
         # with a zero pad key open only in the rows that have no key in range
         layers = cast(list[nn.MultiheadAttention], list(self.attentions))
+        if self.shared:
+            layers = layers * len(self.ranges_m)
         dropout_p = layers[0].dropout if self.training else 0.0
         pad = key.new_zeros(b, 1, c)
         open_pad = masks.all(dim=-1, keepdim=True)  # (B, R, Lq, 1)

@@ -21,9 +21,11 @@ Planning (VAD's `ego_agent_decoder` + `ego_map_decoder`):
 - an MLP on [ego-agent output, ego-map output] (2 C) gives all T offsets of each command.
 
 Config fields used: embed_dims, num_heads, num_agent_modes, num_ego_modes, num_steps,
-dropout, ego_status_in_planner, key_object_attention / key_object_ranges_m, and the
+dropout, ego_status_in_planner, key_object_attention / key_object_ranges_m /
+key_object_shared_layers, and the
 interactions ego_agent (ego <- agents) and map (agents <- map, ego <- map); num_iterations,
-bev_points and interactions.bev are ignored (VAD's planner reads no BEV). The head has no
+bev_points, interactions.bev (VAD's planner reads no BEV) and interactions.agent_agent (the
+agent self-attention of VAD's motion decoder is always on) are ignored. The head has no
 per-step ego positions, so `ego_start_override` (the noisy-trajectory branch, §3.4, which
 needs the iterative module) is rejected with a ValueError; `supports_ego_start_override` says
 so to callers.
@@ -52,7 +54,9 @@ class _CrossLayer(nn.Module):
     def __init__(self, cfg: PredictionPlanningConfig, ranges_m: tuple[float, ...]) -> None:
         super().__init__()
         c = cfg.embed_dims
-        self.attn = KeyObjectAttention(c, cfg.num_heads, ranges_m, cfg.dropout)
+        self.attn = KeyObjectAttention(
+            c, cfg.num_heads, ranges_m, cfg.dropout, cfg.key_object_shared_layers
+        )
         self.dropout = nn.Dropout(cfg.dropout)
         self.norm = nn.LayerNorm(c)
         self.ffn = FeedForward(c, cfg.dropout)

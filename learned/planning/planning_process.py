@@ -53,10 +53,14 @@ class PlanningLayer(nn.Module):
         self.bev_attn: MSDeformAttn | None = None
         self.update_head: nn.Module | None = None
         if inter.ego_agent:
-            self.agent_attn = KeyObjectAttention(c, heads, cfg.ranges_m, drop)
+            self.agent_attn = KeyObjectAttention(
+                c, heads, cfg.ranges_m, drop, cfg.key_object_shared_layers
+            )
             self.agent_norm = nn.LayerNorm(c)
         if inter.map:
-            self.map_attn = KeyObjectAttention(c, heads, cfg.ranges_m, drop)
+            self.map_attn = KeyObjectAttention(
+                c, heads, cfg.ranges_m, drop, cfg.key_object_shared_layers
+            )
             self.map_norm = nn.LayerNorm(c)
         if inter.bev:
             self.bev_attn = MSDeformAttn(MSDeformAttnConfig(c, heads, 1, cfg.bev_points, drop))

@@ -5,9 +5,9 @@ motion prediction and the ego's planning are interleaved N times (Fig. 2). Itera
 the steps t = i * T / N ... (i + 1) * T / N - 1:
 
 1. Prediction process (`prediction_process.PredictionLayer`): every agent-mode query reads the
-   latest ego queries, the map (key-object masks around its current predicted position) and
-   the BEV (deformable attention there), then predicts its next T / N offsets; the agents'
-   positions advance to p_A^{t + T/N}.
+   other agent modes, the latest ego queries, the map (key-object masks around its current
+   predicted position) and the BEV (deformable attention there), then predicts its next T / N
+   offsets; the agents' positions advance to p_A^{t + T/N}.
 2. Planning process (`planning_process.PlanningLayer`, eq. 1-4): every ego command-mode query
    reads the updated agents of each mode (masks from p_E^t to p_A^{t + T/N}, MAX + MEAN over
    the modes), the map and the BEV at p_E^t, and predicts its next T / N offsets; an MLP
@@ -107,6 +107,7 @@ class PredictionPlanning(nn.Module):
         agent_xy = tokens.agent_xy.detach()[:, None].expand(b, k, a, 2)  # current positions
         agents_at = self.pos_embed.place(agent_xy, grid)
         queries = (tokens.agent_queries[:, None] + self.agent_mode_embed[:, None]).flatten(1, 2)
+        mode_valid = tokens.agent_valid[:, None].expand(b, k, a).flatten(1, 2)  # (B, K * A)
         ego = self.ego_queries(b, tokens.ego_status)
         ego_xy = agent_xy.new_zeros(b, e, 2)  # the ego starts at the origin
         agent_steps: list[torch.Tensor] = []
@@ -127,7 +128,14 @@ class PredictionPlanning(nn.Module):
                 )
                 agent_map_masks, ego_map_masks = map_masks.split([k * a, e], dim=2)
             queries, a_off = self.prediction[i](
-                queries, agents_at.flatten(1, 2), ego, ego_at, tokens, map_pos, agent_map_masks
+                queries,
+                agents_at.flatten(1, 2),
+                ego,
+                ego_at,
+                tokens,
+                map_pos,
+                agent_map_masks,
+                mode_valid,
             )
             a_off = a_off.view(b, k, a, s, 2)
             # p_A^{t + T/N}, read by this Planning process and the next Prediction process

@@ -21,11 +21,14 @@ __all__ = ["InteractionConfig", "PredictionPlanningConfig", "PredictionPlanningO
 
 @dataclass(frozen=True)
 class InteractionConfig:
-    """The interactions of Table 5. ego_agent (EA): agents <- ego queries in the prediction
-    process and ego <- agents (eq. 1-2) in the planning process; map: agents <- map and
-    ego <- map (eq. 3); bev: agents <- BEV and ego <- BEV (eq. 4). A switched-off
-    interaction is skipped: the query it would have updated is passed on unchanged."""
+    """The interactions of Table 5. agent_agent: self-attention among the agent-mode queries
+    in each prediction process (the iterative module's; the one-shot head always has VAD's);
+    ego_agent (EA): agents <- ego queries in the prediction process and ego <- agents
+    (eq. 1-2) in the planning process; map: agents <- map and ego <- map (eq. 3); bev:
+    agents <- BEV and ego <- BEV (eq. 4). A switched-off interaction is skipped: the query it
+    would have updated is passed on unchanged."""
 
+    agent_agent: bool = True
     ego_agent: bool = True
     map: bool = True
     bev: bool = True
@@ -39,7 +42,9 @@ class PredictionPlanningConfig:
     num_iterations: N prediction-planning iterations, each predicting T / N waypoints (must
     divide T; the paper uses 6, and 3 / 2 in Table 6); key_object_attention: hierarchical
     key-object masks with the ranges key_object_ranges_m [m] (False: the single range inf,
-    i.e. plain cross-attention with validity masks, Table 4); interactions: Table 5's
+    i.e. plain cross-attention with validity masks, Table 4); key_object_shared_layers: one
+    attention layer for all the ranges of a key-object attention instead of one per range
+    (the same parameter count as with key-object attention off); interactions: Table 5's
     switches; bev_points: deformable-attention sampling points per head into the BEV;
     dropout: attention-weight, deformable-output and FFN dropout; ego_status_in_planner: add
     an MLP embedding of `SceneTokens.ego_status` to the ego queries (off by default, as
@@ -53,6 +58,7 @@ class PredictionPlanningConfig:
     num_iterations: int = 6
     key_object_attention: bool = True
     key_object_ranges_m: tuple[float, ...] = (math.inf, 15.0, 7.5)
+    key_object_shared_layers: bool = False
     interactions: InteractionConfig = field(default_factory=InteractionConfig)
     bev_points: int = 4
     dropout: float = 0.1

@@ -3,6 +3,10 @@
 Every agent-mode query (A agents x K modes) is conditioned on the ego's latest plan and on its
 surroundings, in the paper's order:
 
+0. agents <- agents: self-attention among all A x K agent-mode queries (invalid agents
+   masked as keys, a zero pad key where a sample has none), the agent-agent interaction of
+   the paper's introduction and of VAD's motion decoder; without it an agent's prediction
+   could not react to the other agents' latest moves (`InteractionConfig.agent_agent`);
 1. agents <- ego: cross-attention to the ego queries updated by the previous Planning process
    ("the latest driving plan of the ego vehicle"); the EA interaction of Table 5;
 2. agents <- map: hierarchical key-object attention (§3.3) to the map queries, distance masks
@@ -11,13 +15,14 @@ surroundings, in the paper's order:
 4. an FFN, then an MLP predicts the next T / N per-step offsets (x, y) [m].
 
 Each attention is a post-norm residual sub-layer (x = LayerNorm(x + Dropout(attn(x))), VAD's
-decoder layers). A switched-off interaction (`InteractionConfig`) is skipped. The paper's
-introduction also mentions self-attention among agents; the detection decoder that produces
-the agent queries already has it, and §3.2.1 lists only the three interactions above, so the
-prediction process here has none.
+decoder layers). A switched-off interaction (`InteractionConfig`) is skipped. The
+self-attention has one global range (plain attention with validity masks): §3.3 applies the
+key-object ranges to the ego and map interactions, and VAD's motion decoder has none.
 """
 
 from __future__ import annotations
+
+import math
 
 import torch
 from torch import nn
@@ -46,14 +51,20 @@ class PredictionLayer(nn.Module):
         inter = cfg.interactions
         self.steps = cfg.steps_per_iteration
         self.dropout = nn.Dropout(drop)
+        self.self_attn: KeyObjectAttention | None = None
         self.ego_attn: nn.MultiheadAttention | None = None
         self.map_attn: KeyObjectAttention | None = None
         self.bev_attn: MSDeformAttn | None = None
+        if inter.agent_agent:
+            self.self_attn = KeyObjectAttention(c, heads, (math.inf,), drop)
+            self.self_norm = nn.LayerNorm(c)
         if inter.ego_agent:
             self.ego_attn = cross_attention(c, heads, drop)
             self.ego_norm = nn.LayerNorm(c)
         if inter.map:
-            self.map_attn = KeyObjectAttention(c, heads, cfg.ranges_m, drop)
+            self.map_attn = KeyObjectAttention(
+                c, heads, cfg.ranges_m, drop, cfg.key_object_shared_layers
+            )
             self.map_norm = nn.LayerNorm(c)
         if inter.bev:
             self.bev_attn = MSDeformAttn(MSDeformAttnConfig(c, heads, 1, cfg.bev_points, drop))
@@ -70,6 +81,7 @@ class PredictionLayer(nn.Module):
         tokens: SceneTokens,
         map_pos: torch.Tensor,
         map_masks: torch.Tensor | None = None,
+        agent_valid: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Update the agent-mode queries and predict their next offsets.
 
@@ -79,10 +91,18 @@ class PredictionLayer(nn.Module):
         (B, 3) `Placement` of the ego's current positions (its embedding is read); tokens: the
         scene; map_pos: (B, M, C) map position embeddings; map_masks: optional (B, R, L, M)
         key-object masks of at.xy against the map (`KeyObjectAttention.range_masks`), computed
-        here when None.
+        here when None; agent_valid: (B, L) bool, which queries are real agents (the keys of
+        the agent-agent self-attention; required when it is on).
         Returns the updated queries (B, L, C) and offsets (B, L, T / N, 2) [m] per step.
         """
         query_pos = at.embed
+        if self.self_attn is not None:  # agents <- agents
+            if agent_valid is None:
+                raise ValueError("PredictionLayer with agent_agent on needs agent_valid (B, L)")
+            y = self.self_attn(
+                queries, queries, at.xy, at.xy, agent_valid, query_pos=query_pos, key_pos=query_pos
+            )
+            queries = self.self_norm(queries + self.dropout(y))
         if self.ego_attn is not None:  # agents <- ego: one cross-attention layer
             drop = self.ego_attn.dropout if self.training else 0.0
             y = summed_attention(

@@ -45,6 +45,7 @@ from torch import nn
 
 import ppad_opt
 from learned.training.checkpoint_checksum import checksum_path, checksum_problem, write_checksum
+from learned.training.config_upgrade import upgrade_stored_config
 from learned.training.train_config import TrainConfig
 from ppad_opt.atomic import atomic_write_bytes, atomic_write_text
 from ppad_opt.config import ConfigError, config_hash, from_dict, to_dict
@@ -252,7 +253,8 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
             f"{FORMAT_VERSION}"
         )
     try:
-        cfg = from_dict(TrainConfig, payload["config"], source=f"checkpoint {file}")
+        stored = upgrade_stored_config(payload["config"], f"checkpoint {file}")
+        cfg = from_dict(TrainConfig, stored, source=f"checkpoint {file}")
     except ConfigError as exc:
         raise CheckpointError(
             f"the config stored in {file} does not fit TrainConfig: {exc}"

@@ -275,3 +275,25 @@ def test_attention_dropout_is_unbiased():
     assert not torch.allclose(draws[0], draws[1])
     assert torch.isfinite(draws).all()
     torch.testing.assert_close(draws.mean(dim=0), want, rtol=0, atol=0.05 * want.abs().max())
+
+
+def test_shared_layers_run_every_range_through_one_attention():
+    """shared=True: the parameters of a single-range module, and the output is the sum over
+    the ranges of that one layer with each range's mask (pad key where a range is empty)."""
+    torch.manual_seed(0)
+    ranges = (math.inf, 15.0, 7.5)
+    shared = KeyObjectAttention(C, HEADS, ranges, shared=True).double().eval()
+    count = sum(p.numel() for p in shared.parameters())
+    assert count == sum(p.numel() for p in KeyObjectAttention(C, HEADS, (math.inf,)).parameters())
+    assert count * 3 == sum(p.numel() for p in KeyObjectAttention(C, HEADS, ranges).parameters())
+    gen = torch.Generator().manual_seed(9)
+    q_xy, k_xy, valid = _positions(gen, 3, 5, 6, 2)
+    q_xy, k_xy = q_xy.double(), k_xy.double()
+    valid[:, 0] = True
+    query, key = torch.randn(3, 5, C).double(), torch.randn(3, 6, C).double()
+    got = shared(query, key, q_xy, k_xy, valid)
+    attn = shared.attentions[0]
+    want = sum(
+        mha_with_pad(attn, query, key, key, key_object_mask(q_xy, k_xy, s, valid)) for s in ranges
+    )
+    torch.testing.assert_close(got, want, rtol=0, atol=1e-12)

@@ -108,6 +108,7 @@ def test_outputs_are_cumulated_offsets(kind, iterations):
 @pytest.mark.parametrize(
     ("kind", "switch"),
     [  # the one-shot head reads no BEV (documented), so it has no BEV switch
+        ("iterative", "agent_agent"),
         ("iterative", "ego_agent"),
         ("iterative", "map"),
         ("iterative", "bev"),

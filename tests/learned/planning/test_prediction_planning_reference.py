@@ -37,7 +37,15 @@ def _reference_key_object_attention(koa, query, key, query_xy, key_xy, key_valid
 
 
 def _reference_prediction(layer, queries, pos, xy, ego, ego_pos, tokens, map_pos):
+    """queries, pos, xy: (B, A * K, ...) agent-major (the module holds them mode-major)."""
     grid = tokens.grid
+    if layer.self_attn is not None:  # agents <- agents: every agent mode, invalid agents masked
+        k = queries.shape[1] // tokens.agent_valid.shape[1]
+        valid = tokens.agent_valid.repeat_interleave(k, dim=1)
+        y = _reference_key_object_attention(
+            layer.self_attn, queries, queries, xy, xy, valid, pos, pos
+        )
+        queries = layer.self_norm(queries + layer.dropout(y))
     if layer.ego_attn is not None:
         y = layer.ego_attn(queries + pos, ego + ego_pos, ego, need_weights=False)[0]
         queries = layer.ego_norm(queries + layer.dropout(y))
@@ -219,6 +227,7 @@ def test_forward_equals_the_reference_computation(b, key_objects, dtype):
 @pytest.mark.parametrize(
     "inter",
     [
+        InteractionConfig(agent_agent=False),
         InteractionConfig(ego_agent=False),
         InteractionConfig(map=False),
         InteractionConfig(bev=False),
@@ -273,10 +282,18 @@ def test_training_with_dropout_stays_close_in_distribution():
 
 
 def test_state_dict_layout_is_unchanged():
-    """Existing checkpoints load: the parameter names and shapes of the module (here 2
-    iterations, C = 16, 3 key-object ranges) are those of the original implementation."""
-    state = build("iterative", small_cfg(num_iterations=2)).state_dict()
+    """Existing checkpoints load: without the agent-agent self-attention (what their stored
+    configs are read as, `config_upgrade`) the parameter names and shapes of the module (here
+    2 iterations, C = 16, 3 key-object ranges) are those of the original implementation; the
+    self-attention adds one attention and one LayerNorm per Prediction process."""
+    old = small_cfg(num_iterations=2, interactions=InteractionConfig(agent_agent=False))
+    state = build("iterative", old).state_dict()
     assert len(state) == 180
+    new = build("iterative", small_cfg(num_iterations=2)).state_dict()
+    added = sorted(set(new) - set(state))
+    assert set(state) <= set(new) and len(added) == 12
+    assert all(name.split(".")[2] in ("self_attn", "self_norm") for name in added)
+    assert tuple(new["prediction.1.self_attn.attentions.0.in_proj_weight"].shape) == (3 * C, C)
     want = {
         "agent_mode_embed": (K, C),
         "ego_queries.query": (3, C),
