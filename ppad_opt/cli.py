@@ -334,7 +334,12 @@ def _run(argv: list[str]) -> int:
         from learned.training.train import main as train_main
 
         return train_main(argv[1:])
-    args = build_parser().parse_args(argv)
+    if argv[:1] == ["bench"]:  # its own parser: key=value overrides may follow the flags
+        from ppad_opt.jobs.cli_bench import bench_parser
+
+        args = bench_parser().parse_intermixed_args(argv[1:])
+    else:
+        args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
     except (ConfigError, OSError, ValueError) as exc:  # argv[0]: `export --command` hides it

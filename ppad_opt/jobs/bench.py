@@ -5,6 +5,8 @@
 `ppad bench closedloop`: CPU seconds per simulated second of each planner kind in the closed
 loop (ppad_opt/closedloop/bench.py).
 
+`ppad bench overfit`: the camera chain overfitting one demo scene (jobs/bench_overfit.py).
+
 `ppad bench model`: the learned network (learned/bench/attention.py, learned/bench/network.py):
 deformable attention through `grid_sample` against its per-point loop reference, the `tiny`
 network's latency (iterative / one-shot) and training rate, the `paper` network's size.
@@ -38,6 +40,10 @@ BENCH_OUTPUTS = {  # benchmark -> (files, folders) it writes under --out
     "refine": (("bench_refine.json", "bench_refine_samples.csv"), ()),
     "model": (("bench_model.json",), ()),
     "closedloop": (("bench_closedloop.json",), ()),
+    "overfit": (
+        ("bench_overfit.json", "bench_overfit_curve.csv", "bench_overfit_curve.png"),
+        ("overfit",),
+    ),
 }
 
 
@@ -199,6 +205,13 @@ def run_bench(what: str, out: Path, args: argparse.Namespace) -> int:
         return 0
     if what == "model":
         return _bench_model(out)
+    if what == "overfit":
+        from ppad_opt.jobs.bench_overfit import bench_overfit, format_overfit
+
+        summary = bench_overfit(out, args.minutes, args.eval_every, tuple(args.overrides))
+        print(format_overfit(summary))
+        print(f"results: {out / 'bench_overfit.json'}, {out / 'bench_overfit_curve.png'}")
+        return 0
     if what == "closedloop":
         from ppad_opt.closedloop.bench import bench_closedloop, format_closedloop_bench
 
