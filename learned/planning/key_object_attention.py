@@ -231,7 +231,9 @@ class KeyObjectAttention(nn.Module):
             )
         q = query if query_pos is None else query + query_pos
         k = key if key_pos is None else key + key_pos
-        if masks is None:
+        if masks is None and all(math.isinf(r) for r in self.ranges_m):
+            masks = (~key_valid)[:, None, None].expand(b, len(self.ranges_m), 1, key.shape[1])
+        elif masks is None:
             masks = self.range_masks(query_xy, key_xy, key_valid)  # (B, R, Lq, Lk), True = masked
         elif masks.dtype != torch.bool or masks.shape != (b, len(self.ranges_m), lq, key.shape[1]):
             raise ValueError(
@@ -239,13 +241,14 @@ class KeyObjectAttention(nn.Module):
                 f"got {masks.dtype} {tuple(masks.shape)}"
             )
         # sum_{s in S} MHCA_s(q, k, M(p_q, p_k, s)), the R layers in one batched attention,
-        # with a zero pad key open only in the rows that have no key in range
+        # with a zero pad key open only in the rows that have no key in range; with only
+        # infinite ranges every query of a sample has the same mask, kept as (B, R, 1, Lk)
         layers = cast(list[nn.MultiheadAttention], list(self.attentions))
         if self.shared:
             layers = layers * len(self.ranges_m)
         dropout_p = layers[0].dropout if self.training else 0.0
         pad = key.new_zeros(b, 1, c)
-        open_pad = masks.all(dim=-1, keepdim=True)  # (B, R, Lq, 1)
+        open_pad = masks.all(dim=-1, keepdim=True)  # (B, R, Lq or 1, 1)
         masks = torch.cat([masks, ~open_pad], dim=-1)
         out = summed_attention(layers, q, torch.cat([k, pad], 1), torch.cat([key, pad], 1),
                                masks, dropout_p)  # fmt: skip

@@ -68,8 +68,9 @@ def summed_attention(
 
     layers: R `cross_attention` layers of width C with the same number of heads; query:
     (B, Lq, C); key, value: (B, Lk, C); masks: (B, R, Lq, Lk) bool, True = the query does not
-    attend to the key in layer r (no row may be all True), or None; dropout_p: attention-weight
-    dropout (the layers' `dropout` in training, else 0). Returns (B, Lq, C).
+    attend to the key in layer r (no row may be all True), or (B, R, 1, Lk), the same for
+    every query (key padding), or None; dropout_p: attention-weight dropout (the layers'
+    `dropout` in training, else 0). Returns (B, Lq, C).
 
     All R layers at once, with their own weights: the in-projections of the R layers are one
     linear map each for q, k and v (their weights stacked), the R x heads attentions one
@@ -97,14 +98,11 @@ def summed_attention(
         return y.view(b, -1, r * heads, d).transpose(1, 2).reshape(b * r * heads, -1, d)
 
     q, k, v = project(query, 0), project(key, 1), project(value, 2)
-    scale = 1.0 / math.sqrt(d)
-    if masks is None:
-        scores = torch.bmm(q, k.transpose(1, 2)) * scale
-    else:  # -inf where masked, the same for every head of a layer
-        additive = torch.zeros(b, r, 1, lq, lk, dtype=q.dtype, device=q.device)
+    scores = torch.bmm(q, k.transpose(1, 2)).mul_(1.0 / math.sqrt(d))
+    if masks is not None:  # -inf where masked, broadcast over the heads of a layer (no copy)
+        additive = torch.zeros(b, r, 1, masks.shape[2], lk, dtype=q.dtype, device=q.device)
         additive = additive.masked_fill_(masks[:, :, None], float("-inf"))
-        additive = additive.expand(b, r, heads, lq, lk).reshape(b * r * heads, lq, lk)
-        scores = torch.baddbmm(additive, q, k.transpose(1, 2), alpha=scale)
+        scores = scores.view(b, r, heads, lq, lk).add_(additive).view(b * r * heads, lq, lk)
     weights = scores.softmax(dim=-1)  # (B * R * heads, Lq, Lk)
     if dropout_p > 0.0:
         weights = F.dropout(weights, dropout_p)

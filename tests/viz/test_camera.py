@@ -14,7 +14,7 @@ from matplotlib.image import imread
 
 from ppad_opt.data.cache import Cache, open_cache
 from ppad_opt.types import CameraInfo
-from ppad_opt.viz.camera import draw_camera, project_ground, render_camera
+from ppad_opt.viz.camera import draw_camera, project_boxes, project_ground, render_camera
 from tests.planners.tiny_cache import convert_tiny_world
 from tests.plans.records import full_record
 
@@ -40,6 +40,30 @@ def test_ground_points_project_as_a_pinhole_by_hand() -> None:
     assert np.isnan(uv[2]).all()
 
 
+def test_a_box_ahead_projects_as_its_corners_by_hand() -> None:
+    """A 2 x 4 x 2 m box 10 m ahead, its length along +y: the front face (depth 12 m) spans
+    u = 200 -+ 100 / 12, v = 100 -+ 100 / 12; the back face (8 m) 200 -+ 12.5. A box behind
+    the camera, or straddling it, is all NaN."""
+    centers = np.array([[0.0, 10.0, 0.0], [0.0, -10.0, 0.0], [0.0, 1.0, 0.0]])
+    wlh = np.array([[2.0, 4.0, 2.0]] * 3)
+    uv = project_boxes(centers, wlh, np.full(3, np.pi / 2), FORWARD)
+    assert uv.shape == (3, 8, 2)
+    front, back = uv[0, :4], uv[0, 4:]
+    np.testing.assert_allclose(
+        np.sort(np.unique(front[:, 0].round(9))), [200 - 100 / 12, 200 + 100 / 12]
+    )
+    np.testing.assert_allclose(
+        np.sort(np.unique(front[:, 1].round(9))), [100 - 100 / 12, 100 + 100 / 12]
+    )
+    np.testing.assert_allclose(np.sort(np.unique(back[:, 0].round(9))), [187.5, 212.5])
+    assert np.isnan(uv[1]).all() and np.isnan(uv[2]).all()
+    assert project_boxes(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), FORWARD).shape == (
+        0,
+        8,
+        2,
+    )
+
+
 def test_draw_camera_draws_each_plan_and_the_marked_steps(cache: Cache) -> None:
     record = cache.record(3)
     plans = full_record(record.sample_token)
@@ -49,6 +73,12 @@ def test_draw_camera_draws_each_plan_and_the_marked_steps(cache: Cache) -> None:
     gids = [line.get_gid() for line in ax.lines]
     assert gids.count("cam_plan_raw") == gids.count("cam_plan_refined") == 1
     assert gids.count("cam_plan_gt") == 1 and gids.count("cam_mark_raw") == 1
+    front = next(c for c in record.cameras if c.channel == "CAM_FRONT")
+    a = record.agents
+    in_front = project_boxes(a.center_m, a.size_wlh_m, a.yaw_rad, front)
+    boxes = int((~np.isnan(in_front).any(axis=(1, 2)) & (a.label >= 0)).sum())
+    assert boxes > 0
+    assert gids.count("cam_gt_box") == 12 * boxes
     with pytest.raises(ValueError, match="no camera 'CAM_NOSE'"):
         draw_camera(Figure().add_subplot(), record, plans, np.zeros((9, 16)), "CAM_NOSE")
 
