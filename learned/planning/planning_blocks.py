@@ -16,7 +16,8 @@
 - `cross_attention` / `summed_attention`: `nn.MultiheadAttention` layers and the sum of
   several of them over the same query / key / value (one per key-object range, eq. 1 / 3),
   computed with their own weights in one batched attention (the layers' heads side by side)
-  and one output projection; with one layer it is that layer's cross-attention.
+  and one output projection; with one layer it is that layer's cross-attention (through
+  `F.scaled_dot_product_attention` when its mask is key padding only).
 """
 
 from __future__ import annotations
@@ -98,6 +99,8 @@ def summed_attention(
         return y.view(b, -1, r * heads, d).transpose(1, 2).reshape(b * r * heads, -1, d)
 
     q, k, v = project(query, 0), project(key, 1), project(value, 2)
+    if r == 1 and (masks is None or masks.shape[2] == 1):  # one layer, key padding only
+        return _key_padding_attention(layers[0], q, k, v, b, masks, dropout_p)
     scores = torch.bmm(q, k.transpose(1, 2)).mul_(1.0 / math.sqrt(d))
     if masks is not None:  # -inf where masked, broadcast over the heads of a layer (no copy)
         additive = torch.zeros(b, r, 1, masks.shape[2], lk, dtype=q.dtype, device=q.device)
@@ -113,6 +116,29 @@ def summed_attention(
     w_out = torch.cat([layer.out_proj.weight for layer in layers], dim=1)  # (C, R * C)
     b_out = torch.stack([layer.out_proj.bias for layer in layers]).sum(dim=0)
     return F.linear(out, w_out, b_out)
+
+
+def _key_padding_attention(
+    layer: nn.MultiheadAttention,
+    q: torch.Tensor,
+    k: torch.Tensor,
+    v: torch.Tensor,
+    b: int,
+    masks: torch.Tensor | None,
+    dropout_p: float,
+) -> torch.Tensor:
+    """`summed_attention` of one layer whose mask is the same for every query ((B, 1, 1, Lk)
+    bool, True = masked) or None, from its projected q (B * heads, Lq, d) and k, v
+    (B * heads, Lk, d), through `F.scaled_dot_product_attention`: its fused CPU kernel takes
+    such a mask without materialising one per score (about 2x faster for the agent-agent
+    self-attention's 300 x 300 at C = 64)."""
+    heads = layer.num_heads
+    lq, d = q.shape[1], q.shape[2]
+    q4, k4, v4 = (t.view(b, heads, t.shape[1], d) for t in (q, k, v))
+    mask = None if masks is None else ~masks  # (B, 1, 1, Lk), True = attend
+    out = F.scaled_dot_product_attention(q4, k4, v4, attn_mask=mask, dropout_p=dropout_p)
+    out = out.transpose(1, 2).reshape(b, lq, heads * d)
+    return F.linear(out, layer.out_proj.weight, layer.out_proj.bias)
 
 
 @dataclass(frozen=True, eq=False)

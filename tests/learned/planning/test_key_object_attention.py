@@ -210,7 +210,11 @@ def test_batched_ranges_equal_the_per_range_loop(b, points, ranges, dtype):
     torch.testing.assert_close(got, want, rtol=0, atol=tol)
     masks = koa.range_masks(q_xy, k_xy, valid)
     given = koa(query, key, q_xy, k_xy, valid, query_pos=q_pos, key_pos=k_pos, masks=masks)
-    assert torch.equal(given, got)
+    # with only infinite ranges the module keeps its own mask as key padding (a fused kernel),
+    # a given (B, R, Lq, Lk) mask takes the batched path: equal up to float rounding
+    torch.testing.assert_close(given, got, rtol=0, atol=tol)
+    if any(not math.isinf(r) for r in ranges):
+        assert torch.equal(given, got)
 
 
 def test_batched_ranges_give_the_per_range_loop_gradients():
