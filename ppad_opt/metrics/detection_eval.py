@@ -13,6 +13,11 @@ attribute mapping as `load_gt`, without the split filter), predictions from
 itself (`accumulate`, `calc_ap`, `calc_tp`, the traffic-cone / barrier NaN rules,
 `DetectionMetrics`) runs unchanged. Everything the devkit prints or draws as progress bars is
 swallowed.
+
+Optionally (`patch`), both GT and predictions are then also limited to a rectangle of the
+sample's LiDAR frame, |x| <= hx and |y| <= hy: the area the network perceives (VAD's pc_range,
++-15 x +-30 m). The devkit's class ranges reach 30-50 m from the ego, so a BEV model is also
+scored on boxes it has no BEV cell for; the patch score says how well it detects what it sees.
 """
 
 from __future__ import annotations
@@ -21,11 +26,12 @@ import contextlib
 import io
 import json
 import math
-from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from nuscenes.eval.common.config import config_factory
 from nuscenes.eval.common.loaders import (
     add_center_dist,
@@ -42,6 +48,7 @@ from ppad_opt.atomic import atomic_write_json
 __all__ = [
     "SUMMARY_FILE",
     "TP_ERROR_NAMES",
+    "DetectionPatch",
     "DetectionResult",
     "evaluate_detection",
     "load_nuscenes",
@@ -86,7 +93,8 @@ class DetectionResult:
     thresholds (0.5, 1, 2, 4 m); tp_errors: mATE [m], mASE [1 - IoU], mAOE [rad], mAVE [m/s],
     mAAE [1 - acc] (class means, NaN classes left out, as the devkit); class_tp_errors:
     detection name -> devkit TP metric -> error (NaN where the devkit defines none);
-    gt_boxes / pred_boxes: boxes left after the devkit's filters.
+    gt_boxes / pred_boxes: boxes left after the devkit's filters; class_gt: those GT boxes
+    per detection name.
     """
 
     nds: float
@@ -97,6 +105,15 @@ class DetectionResult:
     samples: int
     gt_boxes: int
     pred_boxes: int
+    class_gt: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def mean_ap_present(self) -> float:
+        """The mean AP over the classes with GT boxes (NaN without any). The devkit's mean_ap
+        counts a class without GT as AP 0: on all of nuScenes val every class has GT and the
+        two agree, on a few frames of one scene they do not."""
+        aps = [ap for c, ap in self.class_ap.items() if self.class_gt.get(c, 0) > 0]
+        return float(np.mean(aps)) if aps else math.nan
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (NaN -> None)."""
@@ -112,6 +129,8 @@ class DetectionResult:
             "samples": self.samples,
             "gt_boxes": self.gt_boxes,
             "pred_boxes": self.pred_boxes,
+            "class_gt": dict(self.class_gt),
+            "mean_ap_present": _none_if_nan(self.mean_ap_present),
         }
 
 
@@ -119,6 +138,30 @@ def _filtered(nusc: NuScenes, boxes: Any, class_range: dict[str, float]) -> Any:
     """The devkit's `add_center_dist` + `filter_eval_boxes` (which fails on no boxes at all)."""
     boxes = add_center_dist(nusc, boxes)
     return filter_eval_boxes(nusc, boxes, class_range) if boxes.all else boxes
+
+
+@dataclass(frozen=True)
+class DetectionPatch:
+    """The rectangle |x| <= half_extent_m[0], |y| <= half_extent_m[1] [m] of each sample's
+    LiDAR frame; lidar_from_global: sample token -> (4, 4) global -> LiDAR transform."""
+
+    half_extent_m: tuple[float, float]
+    lidar_from_global: Mapping[str, np.ndarray]
+
+
+def _in_patch(boxes: Any, patch: DetectionPatch) -> Any:
+    """`boxes` (devkit EvalBoxes, global frame) with only the boxes whose centre lies in the
+    patch (in place, as the devkit's own filters)."""
+    hx, hy = patch.half_extent_m
+    for token in boxes.sample_tokens:
+        kept = boxes[token]
+        if not kept:
+            continue
+        xyz1 = np.array([[*b.translation, 1.0] for b in kept])
+        local = xyz1 @ np.asarray(patch.lidar_from_global[token]).T
+        inside = (np.abs(local[:, 0]) <= hx) & (np.abs(local[:, 1]) <= hy)
+        boxes.boxes[token] = [b for b, ok in zip(kept, inside, strict=True) if ok]
+    return boxes
 
 
 class _SampleTokenEval(DetectionEval):
@@ -131,6 +174,7 @@ class _SampleTokenEval(DetectionEval):
         result_path: Path,
         sample_tokens: Sequence[str],
         output_dir: Path,
+        patch: DetectionPatch | None = None,
     ) -> None:
         self.nusc, self.cfg, self.verbose = nusc, config, False
         self.result_path, self.output_dir = str(result_path), str(output_dir)
@@ -149,6 +193,9 @@ class _SampleTokenEval(DetectionEval):
         gt = load_gt_of_sample_tokens(nusc, tokens, DetectionBox, verbose=False)
         self.pred_boxes = _filtered(nusc, self.pred_boxes, config.class_range)
         self.gt_boxes = _filtered(nusc, gt, config.class_range)
+        if patch is not None:
+            self.pred_boxes = _in_patch(self.pred_boxes, patch)
+            self.gt_boxes = _in_patch(self.gt_boxes, patch)
         self.sample_tokens = self.gt_boxes.sample_tokens
 
 
@@ -158,11 +205,14 @@ def evaluate_detection(
     sample_tokens: Sequence[str],
     out_dir: str | Path,
     config_name: str = "detection_cvpr_2019",
+    patch: DetectionPatch | None = None,
+    summary_name: str = SUMMARY_FILE,
 ) -> DetectionResult:
-    """Evaluate the submission JSON on `sample_tokens` with the devkit's `config_name` config.
+    """Evaluate the submission JSON on `sample_tokens` with the devkit's `config_name` config
+    (and, with `patch`, on the boxes inside it only: module docstring).
 
     The submission must hold results for every token (more are ignored). Writes the devkit's
-    `metrics_summary.json` (its `serialize()` plus the submission's meta) into `out_dir`.
+    summary (its `serialize()` plus the submission's meta) as `summary_name` into `out_dir`.
     Raises ValueError for no tokens or missing results.
     """
     if not sample_tokens:
@@ -170,11 +220,11 @@ def evaluate_detection(
     cfg = config_factory(config_name)
     out = Path(out_dir)
     with quiet():
-        ev = _SampleTokenEval(nusc, cfg, Path(submission_path), sample_tokens, out)
+        ev = _SampleTokenEval(nusc, cfg, Path(submission_path), sample_tokens, out, patch)
         metrics, _ = ev.evaluate()
     summary = metrics.serialize()
     summary["meta"] = dict(ev.meta)
-    atomic_write_json(out / SUMMARY_FILE, summary, indent=2)
+    atomic_write_json(out / summary_name, summary, indent=2)
     class_names = list(cfg.class_names)
     return DetectionResult(
         nds=float(metrics.nd_score),
@@ -187,4 +237,5 @@ def evaluate_detection(
         samples=len(sample_tokens),
         gt_boxes=len(ev.gt_boxes.all),
         pred_boxes=len(ev.pred_boxes.all),
+        class_gt={c: sum(b.detection_name == c for b in ev.gt_boxes.all) for c in class_names},
     )

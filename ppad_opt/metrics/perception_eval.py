@@ -4,7 +4,9 @@ Given the evaluated samples as (cache index, PlanRecord) pairs:
 
 - detection (records whose `agent_forecasts` carry `detection_score`): the forecasts exported
   to a nuScenes submission (`detection_export`) and scored by the devkit on exactly those
-  samples (`detection_eval`): NDS, mAP, per-class AP, mATE/mASE/mAOE/mAVE/mAAE;
+  samples (`detection_eval`): NDS, mAP, per-class AP, mATE/mASE/mAOE/mAVE/mAAE; and again on
+  the boxes inside the perception patch (`PerceptionConfig.detection_patch_m`, VAD's
+  pc_range), since the devkit's 30-50 m class ranges reach past a BEV model's grid;
 - map (records with `map_vectors`): MapTR Chamfer AP at 0.5 / 1.0 / 1.5 m against the cache's
   GT map vectors (`map_ap`);
 - motion (records with `agent_forecasts`): VAD's minADE / minFDE / MR / EPA of the forecast
@@ -29,7 +31,13 @@ import numpy as np
 from nuscenes.nuscenes import NuScenes
 
 from ppad_opt.data.cache import Cache
-from ppad_opt.metrics.detection_eval import DetectionResult, evaluate_detection, load_nuscenes
+from ppad_opt.geometry import invert_rigid
+from ppad_opt.metrics.detection_eval import (
+    DetectionPatch,
+    DetectionResult,
+    evaluate_detection,
+    load_nuscenes,
+)
 from ppad_opt.metrics.detection_export import forecasts_to_boxes, write_submission
 from ppad_opt.metrics.map_ap import MapAPAccumulator, MapAPConfig, MapAPResult
 from ppad_opt.metrics.motion_eval import MotionEvalAccumulator, MotionEvalConfig, MotionGroupResult
@@ -50,9 +58,12 @@ DETECTION_DIR = "detection"  # under out_dir: submission.json, metrics_summary.j
 
 @dataclass(frozen=True)
 class PerceptionConfig:
-    """detection_config: devkit config name; map_ap / motion: the parts' constants."""
+    """detection_config: devkit config name; detection_patch_m: (|x|, |y|) [m] half extents
+    of the LiDAR-frame patch detection is also scored in (None: not); map_ap / motion: the
+    parts' constants."""
 
     detection_config: str = "detection_cvpr_2019"
+    detection_patch_m: tuple[float, float] | None = (15.0, 30.0)
     map_ap: MapAPConfig = field(default_factory=MapAPConfig)
     motion: MotionEvalConfig = field(default_factory=MotionEvalConfig)
 
@@ -63,19 +74,24 @@ def _fmt(x: float, digits: int = 3) -> str:
 
 @dataclass(frozen=True)
 class PerceptionResult:
-    """The parts that could be scored (None otherwise) and the sample count of each."""
+    """The parts that could be scored (None otherwise) and the sample count of each;
+    detection_in_patch: detection on the boxes inside `PerceptionConfig.detection_patch_m`."""
 
     detection: DetectionResult | None
     map_ap: MapAPResult | None
     motion: dict[str, MotionGroupResult] | None
     samples: dict[str, int]
+    detection_in_patch: DetectionResult | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """{"samples": {"detection", "map", "motion"}, "detection": {...} | None,
-        "map": {...} | None, "motion": {"vehicle": {...}, "pedestrian": {...}} | None}."""
+        "detection_in_patch": {...} | None, "map": {...} | None, "motion": {"vehicle": {...},
+        "pedestrian": {...}} | None}."""
+        patch = self.detection_in_patch
         return {
             "samples": dict(self.samples),
             "detection": None if self.detection is None else self.detection.to_dict(),
+            "detection_in_patch": None if patch is None else patch.to_dict(),
             "map": None if self.map_ap is None else self.map_ap.to_dict(),
             "motion": None
             if self.motion is None
@@ -96,6 +112,10 @@ class PerceptionResult:
             aps = [f"{c} {_fmt(v)}" for c, v in d.class_ap.items()]
             for k in range(0, len(aps), 5):
                 lines.append("    AP  " + "  ".join(aps[k : k + 5]))
+        if self.detection_in_patch is not None:
+            d = self.detection_in_patch
+            lines.append(f"  in patch   NDS {_fmt(d.nds, 4)}  mAP {_fmt(d.mean_ap, 4)}  "
+                         f"({d.gt_boxes} GT boxes inside the perception patch)")  # fmt: skip
         if self.map_ap is not None:
             m = self.map_ap
             ths = "/".join(f"{t:g}" for t in m.thresholds_m)
@@ -141,6 +161,7 @@ def perception_metrics(
     map_acc = MapAPAccumulator(cfg.map_ap)
     motion_acc = MotionEvalAccumulator(cfg.motion)
     counts = {"detection": 0, "map": 0, "motion": 0}
+    lidar_from_global: dict[str, np.ndarray] = {}
     for i, rec in tokens_and_records:
         _check_token(cache, i, rec)
         fc, mv = rec.agent_forecasts, rec.map_vectors
@@ -153,24 +174,31 @@ def perception_metrics(
             if fc.detection_score is not None:
                 counts["detection"] += 1
                 attrs = None if attributes is None else attributes.get(rec.sample_token)
+                global_from_lidar = gt.ego_to_global @ gt.lidar_to_ego
                 det[rec.sample_token] = forecasts_to_boxes(
-                    rec.sample_token, fc, gt.ego_to_global @ gt.lidar_to_ego, attrs, PLAN_STEP_S
+                    rec.sample_token, fc, global_from_lidar, attrs, PLAN_STEP_S
                 )
+                lidar_from_global[rec.sample_token] = np.asarray(invert_rigid(global_from_lidar))
         if mv is not None:
             counts["map"] += 1
             g = gt.map_vectors
             map_acc.add(mv.points_m, mv.label, mv.score, g.points_m, g.label)
     if not any(counts.values()):
         return None
-    detection = None
+    detection = in_patch = None
     if det:
         folder = Path(out_dir) / DETECTION_DIR
         path = write_submission(folder / "submission.json", det)
         if nusc is None:
             nusc = load_nuscenes(cache.manifest["dataroot"], cache.manifest["version"])
         detection = evaluate_detection(nusc, path, list(det), folder, cfg.detection_config)
+        if cfg.detection_patch_m is not None:
+            patch = DetectionPatch(cfg.detection_patch_m, lidar_from_global)
+            in_patch = evaluate_detection(nusc, path, list(det), folder, cfg.detection_config,
+                                          patch, "metrics_summary_in_patch.json")  # fmt: skip
     return PerceptionResult(
         detection=detection,
+        detection_in_patch=in_patch,
         map_ap=map_acc.result() if counts["map"] else None,
         motion=motion_acc.result() if counts["motion"] else None,
         samples=counts,

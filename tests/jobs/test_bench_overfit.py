@@ -32,6 +32,7 @@ def test_a_toy_budget_writes_the_curve_and_says_the_targets_were_not_met(world):
     (point,) = summary["curve"]
     assert point["step"] == 1 and point["train_s"] > 0
     assert 0.0 <= point["detection_map"] <= 1.0 and 0.0 <= point["map_map"] <= 1.0
+    assert 0.0 <= point["detection_map_seen"] <= 1.0
     saved = json.loads((world / "bench_overfit.json").read_text())
     assert saved["curve"][0]["step"] == 1 and "data.allow_train_on_val=true" in saved["overrides"]
     with (world / "bench_overfit_curve.csv").open() as f:
@@ -42,7 +43,7 @@ def test_a_toy_budget_writes_the_curve_and_says_the_targets_were_not_met(world):
 
 
 def test_training_stops_at_the_first_point_that_meets_the_targets(world, monkeypatch):
-    monkeypatch.setattr(overfit, "TARGETS", {"detection_map": 0.0, "map_map": 0.0})
+    monkeypatch.setattr(overfit, "TARGETS", {"detection_map_seen": 0.0, "map_map": 0.0})
     summary = overfit.bench_overfit(world, minutes=10.0, eval_every=1, overrides=TOY,
                                     progress=False)  # fmt: skip
     assert summary["reached"] and len(summary["curve"]) == 1

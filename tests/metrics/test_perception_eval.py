@@ -11,6 +11,7 @@ import pytest
 from nuscenes.nuscenes import NuScenes
 
 from ppad_opt.data.cache import Cache
+from ppad_opt.metrics.detection_eval import DetectionResult
 from ppad_opt.metrics.motion_eval import match_agents
 from ppad_opt.metrics.perception_eval import (
     DETECTION_DIR,
@@ -36,6 +37,8 @@ def test_gt_records_score_perfectly(cache: Cache, nusc: NuScenes, tmp_path: Path
     assert res.samples == {"detection": len(cache), "map": len(cache), "motion": len(cache)}
     assert res.detection.nds == pytest.approx(1.0, abs=1e-6)
     assert res.detection.mean_ap == pytest.approx(1.0, abs=1e-6)
+    assert res.detection.mean_ap_present == pytest.approx(1.0, abs=1e-6)
+    assert sum(res.detection.class_gt.values()) == res.detection.gt_boxes
     assert res.map_ap.mean_ap == pytest.approx(1.0, abs=1e-9)
     assert all(res.map_ap.num_gt[c] > 0 for c in res.map_ap.ap)
     assert res.motion is not None
@@ -47,7 +50,7 @@ def test_gt_records_score_perfectly(cache: Cache, nusc: NuScenes, tmp_path: Path
     assert (tmp_path / DETECTION_DIR / "submission.json").is_file()
     assert (tmp_path / DETECTION_DIR / "metrics_summary.json").is_file()
     d = res.to_dict()
-    assert set(d) == {"samples", "detection", "map", "motion"}
+    assert set(d) == {"samples", "detection", "detection_in_patch", "map", "motion"}
     keys = {"nds", "mean_ap", "mATE", "mASE", "mAOE", "mAVE", "mAAE", "class_ap"}
     assert keys <= set(d["detection"])
     assert d["map"]["mean_ap"] == pytest.approx(1.0)
@@ -112,3 +115,51 @@ def test_match_agents_hungarian_by_hand() -> None:
     np.testing.assert_array_equal(m, [0, 1, -1])
     far = match_agents(pred[:1] + 5.0, np.array([car]), gt[:1], np.array([car]))
     np.testing.assert_array_equal(far, [-1])
+
+
+def _inside_only(cache: Cache) -> list[tuple[int, PlanRecord]]:
+    """GT records whose forecasts keep only the agents inside the +-15 x +-30 m patch."""
+    out = []
+    for i, rec in pairs(cache):
+        fc = rec.agent_forecasts
+        assert fc is not None and fc.detection_score is not None and fc.velocity_mps is not None
+        keep = (np.abs(fc.center_m[:, 0]) <= 15.0) & (np.abs(fc.center_m[:, 1]) <= 30.0)
+        cut = {f.name: getattr(fc, f.name)[keep] for f in dataclasses.fields(fc)}
+        out.append((i, dataclasses.replace(rec, agent_forecasts=type(fc)(**cut))))
+    return out
+
+
+def test_detection_in_the_patch_ignores_the_boxes_outside(cache, nusc, tmp_path) -> None:
+    """Predicting only the GT boxes inside the patch: the in-patch score is that of predicting
+    every GT box (the boxes outside are out of both GT and predictions there), while the
+    devkit's full-range score drops, for the GT outside the patch it now misses."""
+    idx = list(range(len(cache)))
+    attrs_all = gt_attributes(cache, idx)
+    full = perception_metrics(cache, pairs(cache), tmp_path / "a", attributes=attrs_all,
+                              nusc=nusc)  # fmt: skip
+    inside = _inside_only(cache)
+    attrs = {}
+    for (_, rec), (_, cut) in zip(pairs(cache), inside, strict=True):
+        fc, kept = rec.agent_forecasts, cut.agent_forecasts
+        assert fc is not None and kept is not None
+        keep = (np.abs(fc.center_m[:, 0]) <= 15.0) & (np.abs(fc.center_m[:, 1]) <= 30.0)
+        attrs[rec.sample_token] = tuple(a for a, k in zip(attrs_all[rec.sample_token], keep,
+                                                          strict=True) if k)  # fmt: skip
+    part = perception_metrics(cache, inside, tmp_path / "b", attributes=attrs, nusc=nusc)
+    assert full is not None and part is not None
+    assert full.detection is not None and part.detection is not None
+    a, b = full.detection_in_patch, part.detection_in_patch
+    assert a is not None and b is not None
+    assert 0 < a.gt_boxes < full.detection.gt_boxes  # the tiny world has boxes outside
+    assert b.gt_boxes == a.gt_boxes and b.pred_boxes == a.pred_boxes == a.gt_boxes
+    assert b.mean_ap == pytest.approx(a.mean_ap, abs=1e-9) and b.nds == pytest.approx(a.nds)
+    assert part.detection.mean_ap < full.detection.mean_ap - 0.01
+    assert (tmp_path / "b" / DETECTION_DIR / "metrics_summary_in_patch.json").is_file()
+
+
+def test_mean_ap_present_leaves_out_the_classes_without_gt() -> None:
+    d = DetectionResult(nds=0.0, mean_ap=0.12, class_ap={"car": 0.8, "bus": 0.0, "truck": 0.4},
+                        tp_errors={}, class_tp_errors={}, samples=1, gt_boxes=7, pred_boxes=7,
+                        class_gt={"car": 5, "bus": 0, "truck": 2})  # fmt: skip
+    assert d.mean_ap_present == pytest.approx(0.6)
+    assert d.to_dict()["mean_ap_present"] == pytest.approx(0.6)
