@@ -6,7 +6,9 @@ on the config's first training batch, and the parameters of the model and of its
 head. The counter counts matrix products, convolutions and attention (the ops it has
 formulas for); element-wise ops, `grid_sample` and the Hungarian matching are not counted, so
 the number is the compute of the layers, the part that changes between ablation rows. The
-count does not depend on timing, so it is the same on every machine and every run.
+counter has no formula for the CPU's fused attention kernel, so the step runs with
+`scaled_dot_product_attention`'s math backend, whose matrix products it counts. The count does
+not depend on timing, so it is the same on every machine and every run.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
+from torch.nn.attention import SDPBackend, sdpa_kernel
 from torch.utils.flop_counter import FlopCounterMode
 
 from learned.models.build import build_model
@@ -51,7 +54,7 @@ def train_step_cost(cfg: TrainConfig) -> TrainStepCost:
         dataset = planning_dataset(cfg, cfg.data.train_cache)
         n = min(cfg.data.batch_size, len(dataset))
         batch = collate([dataset[i] for i in range(n)])
-        with FlopCounterMode(display=False) as counter:
+        with sdpa_kernel(SDPBackend.MATH), FlopCounterMode(display=False) as counter:
             out = model.loss(batch, model(batch))  # type: ignore[operator]
             out.total.backward()
     planner = getattr(model, "planner", None)

@@ -9,7 +9,8 @@ steps, F_row being its counted FLOPs per training step (`learned.bench.train_cos
 that of the costliest row (which trains `steps`): the one-shot head is an order of magnitude
 cheaper per step than the iterative module, so at equal steps it has had far less compute.
 
-Layout of `out`: `ablate.json` (the request, the resume key), `rows/<row>_<steps>/` per run
+Layout of `out`: `ablate.json` (the request, the resume key), `costs.json` (each row's
+counted cost, measured once: a resumed run keeps its budgets), `rows/<row>_<steps>/` per run
 (`run/` the training run, `plans.jsonl`, `eval/`, `row.json` its result and completion
 marker), and `table<N>.md` / `table<N>.json` (`report.write_table`). Runs are keyed by row and
 step count, so a Table 4 row whose equal-compute steps equal `steps` is trained once.
@@ -28,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from ppad_opt.ablate.tables import TABLES, AblationRow, rows_of
+from ppad_opt.atomic import atomic_write_json
 from ppad_opt.config import config_hash, load_config
 from ppad_opt.jobs.checks import output
 from ppad_opt.stage_marker import clear_marker, marker_matches, read_marker, write_marker
@@ -36,6 +38,7 @@ __all__ = ["COLUMNS", "AblationResult", "RowResult", "run_ablation"]
 
 COLUMNS = {"equal_steps": "equal steps", "equal_compute": "equal compute"}
 MANIFEST = "ablate.json"
+COSTS = "costs.json"  # the rows' counted training cost, written once
 METRICS = ("l2", "collision_grid", "collision_box", "curb")
 
 
@@ -119,6 +122,18 @@ def _prepare(out: Path, request: dict[str, Any], config: Path, overwrite: bool) 
     return False
 
 
+def _stored_costs(out: Path, rows: tuple[AblationRow, ...]) -> dict[str, Any]:
+    """The rows' `TrainStepCost`s recorded by the first run of this folder (`COSTS`), so a
+    resumed run keeps its equal-compute budgets even if the counter or the code changed."""
+    from learned.bench.train_cost import TrainStepCost
+
+    try:
+        stored = json.loads((out / COSTS).read_text(encoding="utf-8"))
+        return {row.key: TrainStepCost(**stored[row.key]) for row in rows if row.key in stored}
+    except (OSError, ValueError, TypeError):
+        return {}
+
+
 def _train(cfg: Any) -> tuple[Path, float | None]:
     """The final checkpoint of the run `cfg`, training (or resuming) it unless it finished."""
     from learned.training.checkpoint import latest_checkpoint
@@ -194,13 +209,15 @@ def run_ablation(
     request = _request(table, config, overrides, steps)
     if _prepare(out, request, config, overwrite):
         print(f"ablate: resuming {out} (finished rows are reused)")
-    costs = {}
+    costs = _stored_costs(out, rows)
     for row in rows:  # the cost does not depend on the step count
-        costs[row.key] = train_step_cost(_row_config(config, overrides, row, steps, out / "x"))
+        if row.key not in costs:
+            costs[row.key] = train_step_cost(_row_config(config, overrides, row, steps, out / "x"))
         c = costs[row.key]
         print(f"ablate: table {table}, {_name(row)}: {c.params:,} parameters "
               f"({c.planner_params:,} in the planner), {c.flops / 1e9:.2f} GFLOP per training "
               "step")  # fmt: skip
+    atomic_write_json(out / COSTS, {k: asdict(c) for k, c in costs.items()}, indent=1)
     plan_steps = {"equal_steps": {row.key: steps for row in rows}}
     if table == 4:
         top = max(c.flops for c in costs.values())

@@ -104,6 +104,8 @@ def test_table_4_trains_every_row_twice_budgeted_and_resumes(overrides, tmp_path
     assert md.count("\n| ") == 2 * (1 + 7) and "## equal compute" in md
     saved = json.loads((out / "table4.json").read_text())
     assert [r["steps"] for r in saved["columns"]["equal_compute"]] == [r.steps for r in compute]
+    costs = json.loads((out / "costs.json").read_text())
+    assert [costs[f"row{i}"]["flops"] for i in range(1, 8)] == flops  # kept for a resume
     stamps = {p: p.stat().st_mtime_ns for p in out.rglob("*.pt")}
     again = run_ablation(4, ORACLE, 1, out, overrides, progress=False)
     assert "resuming" in capsys.readouterr().out
