@@ -203,7 +203,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("world", help="write a procedural nuScenes-format dataroot")
     p.add_argument("--out", required=True, help="dataroot directory to create")
     src = p.add_mutually_exclusive_group()
-    src.add_argument("--preset", default="demo", help="tiny | demo | bench (default: demo)")
+    src.add_argument(
+        "--preset", default="demo", help="tiny | demo | bench | train40 (default: demo)"
+    )
     src.add_argument("--config", help="a WorldConfig YAML file instead of a preset")
     p.add_argument("--seed", type=int_at_least(0), default=0)
     p.add_argument("--overwrite", action="store_true", help="replace an existing dataroot")

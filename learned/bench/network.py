@@ -1,8 +1,8 @@
 """Whole-network benchmarks for `ppad bench model`: latency, training throughput, size.
 
 - forward latency at batch 1 of a config (eval mode, `plan`), for the iterative PPAD planner
-  and for the one-shot head at the same sizes (the paper: 385 ms / 224 ms = 1.72 on a GPU;
-  target here <= 1.3);
+  and for the one-shot head at the same sizes, their calls alternated (the paper: 385 ms /
+  224 ms = 1.72 on a GPU; target here <= 1.3);
 - training samples/s (forward, loss, backward, AdamW step) at the config's batch size;
 - parameter count and activation memory at batch 1 of a (large) config, on the meta device:
   nothing is allocated; the activations are the tensors autograd saves for backward in a
@@ -129,16 +129,25 @@ class NetworkBench:
     target_ratio: float = ITERATIVE_RATIO_TARGET
 
 
-def _plan_ms(cfg: TrainConfig, batch: Batch, repeats: int) -> float:
-    torch.manual_seed(0)
-    model: Any = build_model(cfg.model).eval()
-    model.plan(batch)  # warm-up
-    times = []
+def _plan_ms_pair(
+    a: TrainConfig, b: TrainConfig, batch: Batch, repeats: int
+) -> tuple[float, float]:
+    """Median batch-1 `plan` latency [ms] of the models of `a` and `b`, their calls alternated
+    (a, b, a, b, ...) after two warm-up calls each, so that a slow spell of a noisy machine
+    hits both alike and the ratio stays meaningful."""
+    models: list[Any] = []
+    for cfg in (a, b):
+        torch.manual_seed(0)
+        models.append(build_model(cfg.model).eval())
+    for model in models * 2:
+        model.plan(batch)  # warm-up
+    times: list[list[float]] = [[], []]
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        model.plan(batch)
-        times.append((time.perf_counter() - t0) * 1e3)
-    return statistics.median(times)
+        for i, model in enumerate(models):
+            t0 = time.perf_counter()
+            model.plan(batch)
+            times[i].append((time.perf_counter() - t0) * 1e3)
+    return statistics.median(times[0]), statistics.median(times[1])
 
 
 def _train_rate(cfg: TrainConfig, steps: int) -> float:
@@ -197,7 +206,7 @@ def bench_network(
     large: TrainConfig,
     small_name: str,
     large_name: str,
-    repeats: int = 5,
+    repeats: int = 15,
     train_steps: int = 3,
 ) -> NetworkBench:
     """Measure `small` (latency iterative vs one-shot, training rate) and size `large`."""
@@ -215,8 +224,7 @@ def bench_network(
             ),
         ),
     )
-    forward = _plan_ms(small, batch, repeats)
-    single = _plan_ms(one_shot, batch, repeats)
+    forward, single = _plan_ms_pair(small, one_shot, batch, repeats)
     rate = _train_rate(small, train_steps)
     params, act = activation_estimate(large)
     return NetworkBench(

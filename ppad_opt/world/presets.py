@@ -1,4 +1,6 @@
-"""The world presets, `tiny` (tests), `demo` (the README default) and `bench` (val-size runs).
+"""The world presets: `tiny` (tests), `demo` (the README default), `bench` (val-size runs) and
+`train40` (the shipped checkpoint's training world: 40 train scenes, no val; generated with
+`--seed 1`, a town other than the demo's seed-0 town, so nothing it holds is a demo val clip).
 
 `configs/world/<name>.yaml` mirrors each preset field by field (a test keeps them equal);
 `ppad world --config FILE` runs any other world.
@@ -30,7 +32,11 @@ DEMO = WorldConfig(name="demo")
 
 BENCH = replace(DEMO, name="bench", num_train_scenes=0, num_val_scenes=12)
 
-PRESETS: dict[str, WorldConfig] = {"tiny": TINY, "demo": DEMO, "bench": BENCH}
+TRAIN40 = replace(DEMO, name="train40", num_train_scenes=40, num_val_scenes=0)
+
+PRESETS: dict[str, WorldConfig] = {
+    "tiny": TINY, "demo": DEMO, "bench": BENCH, "train40": TRAIN40,
+}  # fmt: skip
 
 
 def preset(name: str) -> WorldConfig:

@@ -21,7 +21,7 @@ def test_every_world_yaml_is_a_preset():
 
 
 def test_unknown_preset_lists_the_known_ones():
-    with pytest.raises(ValueError, match="bench, demo, tiny"):
+    with pytest.raises(ValueError, match="bench, demo, tiny, train40"):
         preset("huge")
 
 
