@@ -26,7 +26,14 @@ from refine.config import RefineConfig
 from refine.exceptions import RefineConfigError
 from refine.problem import PreparedSample, RefineProblem
 
-__all__ = ["OsqpWorkspace", "check_stall_solver", "osqp_settings", "rescue", "solve_to_rows"]
+__all__ = [
+    "OsqpWorkspace",
+    "check_stall_solver",
+    "load_sample",
+    "osqp_settings",
+    "rescue",
+    "solve_to_rows",
+]
 
 _NO_TIME_LIMIT_S = 1e10  # OSQP's default: effectively off
 _RHO0 = 0.1  # OSQP's default initial ADMM step; reset per sample (adaptive rho moves it)
@@ -106,10 +113,8 @@ class OsqpWorkspace:
             self.solver.setup(prob.P, prob.q, prob.A, prob.l, prob.u, **osqp_settings(self.cfg))
             self._pattern = prob.layout.pattern_key
             cold = True
-        # always through `update` (also right after setup): then the workspace, and so the
-        # answer, depend on this problem's data only, to the last bit
         if cold:  # a new sample: its cost (P, q) is new; SCP passes keep it
-            self.solver.update(q=prob.q, l=prob.l, u=prob.u, Px=prob.P_data, Ax=prob.A_data)
+            load_sample(self.solver, prob)
             self.solver.warm_start(x=reference_start(prep), y=np.zeros(prob.layout.m))
         else:
             self.solver.update(l=prob.l, u=prob.u, Ax=prob.A_data)
@@ -126,6 +131,25 @@ class OsqpWorkspace:
                 self.rescues += 1
                 return rescued, "solved", 1, iters
         return z, str(info.status), int(info.status_val), iters
+
+
+def load_sample(solver: osqp.OSQP, prob: RefineProblem) -> None:
+    """Load a new sample's P, q, A, l, u so that the workspace, and so the answer, depends on
+    this problem alone, to the last bit (also right after setup).
+
+    An update of P or A unscales q, l and u with the old scaling and rescales them with a new
+    one, computed from P, A and q (Ruiz and the cost factor): one `update(q=, l=, u=, Px=,
+    Ax=)` leaves the previous sample's rounding in q and so in the scaling (on the demo, a
+    closed-loop scenario drove differently after another scenario in the same process). q = 0
+    survives that round trip exactly, so: q = 0; the matrices (a scaling from P and A); q,
+    scaled exactly; the matrices again (the scaling from P, A and q, as setup computes it);
+    then q, l and u under that scaling. One more KKT refactorisation per sample than a single
+    update."""
+    solver.update(q=np.zeros(prob.layout.n))
+    solver.update(Px=prob.P_data, Ax=prob.A_data)
+    solver.update(q=prob.q)
+    solver.update(Px=prob.P_data, Ax=prob.A_data)
+    solver.update(q=prob.q, l=prob.l, u=prob.u)
 
 
 def check_stall_solver(cfg: RefineConfig) -> None:

@@ -2,7 +2,8 @@
 
 Only the main process (rank 0) writes; on the others every method is a no-op. `history.jsonl`
 (in the output directory) gets one JSON object per logged step and per validation, appended, so
-a resumed run continues the same file.
+a resumed run continues the same file; it first drops the lines past the step it resumes from
+(written after that checkpoint by the run that stopped), so no step appears twice.
 """
 
 from __future__ import annotations
@@ -14,6 +15,8 @@ from pathlib import Path
 from typing import Any
 
 from tqdm.auto import tqdm
+
+from ppad_opt.atomic import atomic_write_text
 
 __all__ = ["RunLogger"]
 
@@ -39,6 +42,8 @@ class RunLogger:
         if not enabled:
             return
         self.history.parent.mkdir(parents=True, exist_ok=True)
+        if initial_step > 0 and self.history.is_file():
+            _drop_after(self.history, initial_step)
         self._bar = tqdm(
             total=total_steps, initial=initial_step, desc="train", unit="step", disable=not progress
         )
@@ -72,3 +77,11 @@ class RunLogger:
         if self._tb is not None:
             self._tb.flush()
             self._tb.close()
+
+
+def _drop_after(history: Path, step: int) -> None:
+    """Rewrite `history` (atomically) without its lines logged after optimizer step `step`."""
+    lines = history.read_text(encoding="utf-8").splitlines(keepends=True)
+    kept = [line for line in lines if json.loads(line)["step"] <= step]
+    if len(kept) < len(lines):
+        atomic_write_text(history, "".join(kept))

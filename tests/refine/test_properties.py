@@ -156,10 +156,14 @@ def test_same_input_through_fresh_refiners_is_identical(name: str):
 
 
 def test_warm_refiner_matches_fresh_ones():
-    """One `Refiner` reused over every scene (twice, warm-started) answers as fresh ones do."""
+    """One `Refiner` reused over every scene (twice) answers as fresh ones do, bit for bit: a
+    result depends on its input only, not on the samples solved before it (a closed loop
+    drives its scenarios on whichever worker is free, after any others)."""
     warm = Refiner(CFG)
     for name in [*sorted(ALL), *sorted(ALL)]:
         inp, fresh = refined(name)
         got = warm.refine(inp)
-        assert got.found == fresh.found, name
-        assert np.abs(got.xy - fresh.xy).max() <= 1e-3, name
+        for field in ("xy", "velocity_mps", "accel_mps2", "plan_xy"):
+            assert np.array_equal(getattr(got, field), getattr(fresh, field)), (name, field)
+        assert (got.found, got.status, got.pass_statuses) == (
+            fresh.found, fresh.status, fresh.pass_statuses), name  # fmt: skip

@@ -86,6 +86,13 @@ def test_resume_from_a_mid_epoch_checkpoint_repeats_the_uninterrupted_losses(
         [h.lr for h in resumed.history], [h.lr for h in full.history[7:]], rtol=1e-12
     )
     assert resumed.val == pytest.approx(full.val, abs=1e-6)
+    # the copied history ran to step 16: the resume drops its lines past step 7 (no step twice)
+    rows = {
+        name: [(r["kind"], r["step"]) for r in map(json.loads, lines.splitlines())]
+        for name in ("full", "cut")
+        for lines in [(tmp_path / name / "history.jsonl").read_text()]
+    }
+    assert rows["cut"] == rows["full"] and rows["full"]
     a, b = load_checkpoint(full.checkpoint), load_checkpoint(resumed.checkpoint)
     for name, value in a.model_state.items():
         torch.testing.assert_close(b.model_state[name], value, atol=1e-6, rtol=0)
