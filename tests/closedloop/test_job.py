@@ -80,6 +80,20 @@ def test_two_workers_write_what_one_process_writes(tmp_path: Path) -> None:
     assert _files(tmp_path / "one") == _files(tmp_path / "two")
 
 
+def test_a_refined_scenario_drives_the_same_after_another_in_the_same_process(
+    tmp_path: Path,
+) -> None:
+    """A worker drives whichever scenario comes next: the refiner it keeps must not carry one
+    scenario's state into the next (it did: OSQP's workspace kept the last sample's scaling)."""
+    job = ClosedLoopJob("demo", seed=0, planner="constant-velocity", refine=True, cfg=SHORT)
+    run_job(replace(job, scenarios=(0, 1)), tmp_path / "both", progress=False)
+    run_job(replace(job, scenarios=(1,)), tmp_path / "alone", progress=False)
+    alone = _files(tmp_path / "alone")
+    both = _files(tmp_path / "both")
+    names = [name for name in alone if name.startswith("trajectories/")]
+    assert names and all(alone[name] == both[name] for name in names), names
+
+
 def test_a_world_without_val_scenes_is_a_clear_error() -> None:
     with pytest.raises(ValueError, match=r"world preset 'tiny' has no val scenes"):
         ScenarioWorld(replace(presets.TINY, num_val_scenes=0), 0, 4, 15.0)
