@@ -158,7 +158,8 @@ def _sample(
             F.grid_sample(maps, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
         )  # (B * heads, D, Q, P)
     weights = attention_weights.transpose(1, 2).reshape(b * heads, 1, q, n_levels * p)
-    out = (torch.stack(sampled, dim=-2).flatten(-2) * weights).sum(-1)  # (B * heads, D, Q)
+    stacked = sampled[0] if n_levels == 1 else torch.stack(sampled, dim=-2).flatten(-2)
+    out = (stacked * weights).sum(-1)  # (B * heads, D, Q)
     return out.view(b, heads * d, q).transpose(1, 2).contiguous()
 
 

@@ -52,7 +52,7 @@ from typing import cast
 import torch
 from torch import nn
 
-from learned.planning.planning_blocks import cross_attention, summed_attention
+from learned.planning.planning_blocks import PackCache, cross_attention, summed_attention
 
 __all__ = ["KeyObjectAttention", "key_distances", "key_object_mask", "key_object_masks"]
 
@@ -91,14 +91,17 @@ def key_distances(query_xy: torch.Tensor, key_xy: torch.Tensor) -> torch.Tensor:
     if k.ndim == 3:
         k = k[:, :, None]
     b, lk, p, _ = k.shape
-    # exact differences (the matrix-product form of cdist loses precision near thresholds);
-    # the minimum over points on squared distances, one square root per key (cdist on 2-D
-    # points is slower than these broadcasts on a CPU)
-    kx = k[..., 0].reshape(b, 1, lk * p)
-    ky = k[..., 1].reshape(b, 1, lk * p)
-    dx = q[..., 0:1] - kx  # (B, Lq, Lk * P)
-    dy = q[..., 1:2] - ky
-    return (dx * dx + dy * dy).view(b, q.shape[1], lk, p).amin(dim=-1).sqrt()
+    # |q - k|^2 = |q|^2 + |k|^2 - 2 q.k as one matrix product with inner size 4, in float64:
+    # its cancellation error (about 1e-16 x |q|^2, 1e-13 m^2 at 30 m) is far below float32's
+    # resolution of the difference form, and one product plus one minimum over the points is
+    # 3x faster on a CPU than the six elementwise passes of the difference form
+    q64 = q.to(torch.float64)
+    k64 = k.reshape(b, lk * p, 2).to(torch.float64)
+    q_sq, k_sq = q64.square().sum(-1, keepdim=True), k64.square().sum(-1, keepdim=True)
+    lhs = torch.cat([q64, torch.ones_like(q_sq), q_sq], dim=-1)  # (B, Lq, 4)
+    rhs = torch.cat([-2.0 * k64, k_sq, torch.ones_like(k_sq)], dim=-1)  # (B, Lk * P, 4)
+    sq = torch.bmm(lhs, rhs.transpose(1, 2))  # (B, Lq, Lk * P) [m^2]
+    return sq.view(b, q.shape[1], lk, p).amin(dim=-1).clamp_min_(0.0).sqrt_().to(q.dtype)
 
 
 @torch.no_grad()
@@ -184,6 +187,7 @@ class KeyObjectAttention(nn.Module):
             cross_attention(embed_dims, num_heads, dropout)
             for _ in (ranges[:1] if shared else ranges)
         )
+        self._packed = PackCache()
 
     def range_masks(
         self, query_xy: torch.Tensor, key_xy: torch.Tensor, key_valid: torch.Tensor
@@ -230,7 +234,10 @@ class KeyObjectAttention(nn.Module):
                 f"{tuple(query_xy.shape)} and {tuple(key_xy.shape)}"
             )
         q = query if query_pos is None else query + query_pos
-        k = key if key_pos is None else key + key_pos
+        if key is query and key_pos is query_pos:  # self-attention: k is q (one projection)
+            k = q
+        else:
+            k = key if key_pos is None else key + key_pos
         if masks is None and all(math.isinf(r) for r in self.ranges_m):
             masks = (~key_valid)[:, None, None].expand(b, len(self.ranges_m), 1, key.shape[1])
         elif masks is None:
@@ -241,16 +248,22 @@ class KeyObjectAttention(nn.Module):
                 f"got {masks.dtype} {tuple(masks.shape)}"
             )
         # sum_{s in S} MHCA_s(q, k, M(p_q, p_k, s)), the R layers in one batched attention,
-        # with a zero pad key open only in the rows that have no key in range; with only
-        # infinite ranges every query of a sample has the same mask, kept as (B, R, 1, Lk)
+        # with a zero pad key open only in the rows that have no key in range (left out when
+        # no row needs it: it would be masked in every row); with only infinite ranges every
+        # query of a sample has the same mask, kept as (B, R, 1, Lk)
         layers = cast(list[nn.MultiheadAttention], list(self.attentions))
         if self.shared:
             layers = layers * len(self.ranges_m)
+        packed = self._packed.get(layers)
         dropout_p = layers[0].dropout if self.training else 0.0
-        pad = key.new_zeros(b, 1, c)
         open_pad = masks.all(dim=-1, keepdim=True)  # (B, R, Lq or 1, 1)
-        masks = torch.cat([masks, ~open_pad], dim=-1)
-        out = summed_attention(layers, q, torch.cat([k, pad], 1), torch.cat([key, pad], 1),
-                               masks, dropout_p)  # fmt: skip
+        values_known = masks.device.type != "meta"  # meta tensors (size estimates): keep the pad
+        if not values_known or bool(open_pad.any()):
+            pad = key.new_zeros(b, 1, c)
+            masks = torch.cat([masks, ~open_pad], dim=-1)
+            k, key = torch.cat([k, pad], 1), torch.cat([key, pad], 1)
+        elif not bool(masks.any()):
+            masks = None  # every query sees every key: a pad key would be masked everywhere
+        out = summed_attention(layers, q, k, key, masks, dropout_p, packed)
         no_key = ~key_valid.any(dim=1)[:, None, None]  # (B, 1, 1)
         return out.masked_fill(no_key, 0.0)

@@ -36,10 +36,13 @@ from ppad_opt.types import EgoStatusIndex
 __all__ = [
     "EgoQueries",
     "FeedForward",
+    "PackCache",
+    "PackedLayers",
     "Placement",
     "PositionEmbedding",
     "cross_attention",
     "mlp",
+    "pack_layers",
     "summed_attention",
 ]
 
@@ -57,6 +60,57 @@ def cross_attention(embed_dims: int, num_heads: int, dropout: float) -> nn.Multi
     return nn.MultiheadAttention(embed_dims, num_heads, dropout=dropout, batch_first=True)
 
 
+@dataclass(frozen=True, eq=False)
+class PackedLayers:
+    """The weights of R `cross_attention` layers laid out for one batched attention:
+    w_in (3, R * C, C) and b_in (3, R * C), the q / k / v in-projections of the R layers side
+    by side (layer r at rows r * C ... (r + 1) * C - 1); w_out (C, R * C), their output
+    projections concatenated; b_out (C,), the sum of their output biases."""
+
+    w_in: torch.Tensor
+    b_in: torch.Tensor
+    w_out: torch.Tensor
+    b_out: torch.Tensor
+
+
+def pack_layers(layers: Sequence[nn.MultiheadAttention]) -> PackedLayers:
+    """`PackedLayers` of `layers` (differentiable: built from the parameters)."""
+    c = layers[0].embed_dim
+    if len(layers) == 1:
+        layer = layers[0]
+        return PackedLayers(
+            layer.in_proj_weight.view(3, c, c), layer.in_proj_bias.view(3, c),
+            layer.out_proj.weight, layer.out_proj.bias,
+        )  # fmt: skip
+    r = len(layers)
+    w_in = torch.stack([layer.in_proj_weight.view(3, c, c) for layer in layers], dim=1)
+    b_in = torch.stack([layer.in_proj_bias.view(3, c) for layer in layers], dim=1)
+    return PackedLayers(
+        w_in.view(3, r * c, c), b_in.view(3, r * c),
+        torch.cat([layer.out_proj.weight for layer in layers], dim=1),
+        torch.stack([layer.out_proj.bias for layer in layers]).sum(dim=0),
+    )  # fmt: skip
+
+
+class PackCache:
+    """`pack_layers` of some layers, rebuilt only when a parameter changed (an optimizer step,
+    `load_state_dict`, `.to`) and only outside autograd (with gradients enabled the packing is
+    part of the graph and is redone every call, as it must be)."""
+
+    def __init__(self) -> None:
+        self._key: tuple[tuple[int, int], ...] | None = None
+        self._packed: PackedLayers | None = None
+
+    def get(self, layers: Sequence[nn.MultiheadAttention]) -> PackedLayers:
+        if torch.is_grad_enabled():
+            return pack_layers(layers)
+        params = [p for layer in layers for p in layer.parameters()]
+        key = tuple((p.data_ptr(), p._version) for p in params)
+        if self._packed is None or key != self._key:
+            self._packed, self._key = pack_layers(layers), key
+        return self._packed
+
+
 def summed_attention(
     layers: Sequence[nn.MultiheadAttention],
     query: torch.Tensor,
@@ -64,14 +118,17 @@ def summed_attention(
     value: torch.Tensor,
     masks: torch.Tensor | None = None,
     dropout_p: float = 0.0,
+    packed: PackedLayers | None = None,
 ) -> torch.Tensor:
     """sum_r layers[r](query, key, value, attn_mask=masks[:, r], need_weights=False)[0].
 
     layers: R `cross_attention` layers of width C with the same number of heads; query:
-    (B, Lq, C); key, value: (B, Lk, C); masks: (B, R, Lq, Lk) bool, True = the query does not
-    attend to the key in layer r (no row may be all True), or (B, R, 1, Lk), the same for
-    every query (key padding), or None; dropout_p: attention-weight dropout (the layers'
-    `dropout` in training, else 0). Returns (B, Lq, C).
+    (B, Lq, C); key, value: (B, Lk, C) (key may be the query tensor itself: self-attention,
+    whose q and k then come from one projection); masks: (B, R, Lq, Lk) bool, True = the
+    query does not attend to the key in layer r (no row may be all True), or (B, R, 1, Lk),
+    the same for every query (key padding), or None; dropout_p: attention-weight dropout (the
+    layers' `dropout` in training, else 0); packed: `pack_layers(layers)` when the caller
+    keeps it (`PackCache`). Returns (B, Lq, C).
 
     All R layers at once, with their own weights: the in-projections of the R layers are one
     linear map each for q, k and v (their weights stacked), the R x heads attentions one
@@ -85,22 +142,26 @@ def summed_attention(
     lk = key.shape[1]
     r, heads = len(layers), layers[0].num_heads
     d = c // heads
-    if r == 1:
-        w_in = layers[0].in_proj_weight.view(3, 1, c, c)
-        b_in = layers[0].in_proj_bias.view(3, 1, c)
-    else:  # [q | k | v, layer]: the R layers' projections side by side
-        w_in = torch.stack([layer.in_proj_weight.view(3, c, c) for layer in layers], dim=1)
-        b_in = torch.stack([layer.in_proj_bias.view(3, c) for layer in layers], dim=1)
+    w = pack_layers(layers) if packed is None else packed
+    # multiply-adds of the key / value projections and the per-head products, against those
+    # of the absorbed form (`_absorbed_attention`), which wins for a few queries
+    if lq * heads * (lk + d) < lk * c + lq * lk:
+        return _absorbed_attention(w, heads, query, key, value, masks, dropout_p)
 
-    def project(x: torch.Tensor, part: int) -> torch.Tensor:
-        """(B, L, C) -> (B * R * heads, L, d): the q / k / v (part 0 / 1 / 2) of every head
-        of every layer, head h of layer l of sample i at (i * R + l) * heads + h."""
-        y = F.linear(x, w_in[part].view(r * c, c), b_in[part].view(r * c))
-        return y.view(b, -1, r * heads, d).transpose(1, 2).reshape(b * r * heads, -1, d)
+    def split(y: torch.Tensor) -> torch.Tensor:
+        """(B, L, R * C) -> (B * R * heads, L, d): head h of layer l of sample i at
+        (i * R + l) * heads + h."""
+        return y.reshape(b, -1, r * heads, d).transpose(1, 2).reshape(b * r * heads, -1, d)
 
-    q, k, v = project(query, 0), project(key, 1), project(value, 2)
+    if key is query:  # q and k from one product
+        qk = F.linear(query, w.w_in[:2].reshape(2 * r * c, c), w.b_in[:2].reshape(2 * r * c))
+        q, k = split(qk[..., : r * c]), split(qk[..., r * c :])
+    else:
+        q = split(F.linear(query, w.w_in[0], w.b_in[0]))
+        k = split(F.linear(key, w.w_in[1], w.b_in[1]))
+    v = split(F.linear(value, w.w_in[2], w.b_in[2]))
     if r == 1 and (masks is None or masks.shape[2] == 1):  # one layer, key padding only
-        return _key_padding_attention(layers[0], q, k, v, b, masks, dropout_p)
+        return _key_padding_attention(w, heads, q, k, v, b, masks, dropout_p)
     scores = torch.bmm(q, k.transpose(1, 2)).mul_(1.0 / math.sqrt(d))
     if masks is not None:  # -inf where masked, broadcast over the heads of a layer (no copy)
         additive = torch.zeros(b, r, 1, masks.shape[2], lk, dtype=q.dtype, device=q.device)
@@ -111,15 +172,49 @@ def summed_attention(
         weights = F.dropout(weights, dropout_p)
     out = torch.bmm(weights, v).view(b, r * heads, lq, d)
     out = out.transpose(1, 2).reshape(b, lq, r * c)  # layer l's output at l * C ... (l + 1) * C
-    if r == 1:
-        return F.linear(out, layers[0].out_proj.weight, layers[0].out_proj.bias)
-    w_out = torch.cat([layer.out_proj.weight for layer in layers], dim=1)  # (C, R * C)
-    b_out = torch.stack([layer.out_proj.bias for layer in layers]).sum(dim=0)
-    return F.linear(out, w_out, b_out)
+    return F.linear(out, w.w_out, w.b_out)
+
+
+def _absorbed_attention(
+    w: PackedLayers,
+    heads: int,
+    query: torch.Tensor,
+    key: torch.Tensor,
+    value: torch.Tensor,
+    masks: torch.Tensor | None,
+    dropout_p: float,
+) -> torch.Tensor:
+    """`summed_attention` with the key and value projections moved to the query side, for a
+    few queries and many keys (the ego's 3 queries against 50 agents): per head h,
+    q_h . (W_kh x + b_kh) = (W_kh^T q_h) . x + q_h . b_kh, whose last term is the same for
+    every key and cancels in the softmax; sum_j a_j (W_vh x_j + b_vh) = W_vh (sum_j a_j x_j)
+    + b_vh sum_j a_j. So the keys and values enter raw (C channels), and no key is
+    projected. The same function up to float rounding, dropout included."""
+    b, lq, c = query.shape
+    lk = key.shape[1]
+    rh, d = w.w_in.shape[1] // (c // heads), c // heads  # R * heads, head width
+    q = F.linear(query, w.w_in[0], w.b_in[0]).view(b, lq, rh, d)
+    w_k = w.w_in[1].view(rh, d, c)
+    q_raw = torch.einsum("bqhd,hdc->bhqc", q, w_k).reshape(b, rh * lq, c)
+    scores = torch.bmm(q_raw, key.transpose(1, 2)).mul_(1.0 / math.sqrt(d))  # (B, RH Lq, Lk)
+    if masks is not None:  # (B, R, Lq or 1, Lk), broadcast over the heads of a layer
+        r = rh // heads
+        additive = torch.zeros(b, r, 1, masks.shape[2], lk, dtype=q.dtype, device=q.device)
+        additive = additive.masked_fill_(masks[:, :, None], float("-inf"))
+        scores = scores.view(b, r, heads, lq, lk).add_(additive).view(b, rh * lq, lk)
+    weights = scores.softmax(dim=-1)
+    if dropout_p > 0.0:
+        weights = F.dropout(weights, dropout_p)
+    context = torch.bmm(weights, value).view(b, rh, lq, c)  # sum_j a_j x_j
+    w_v, b_v = w.w_in[2].view(rh, d, c), w.b_in[2].view(rh, 1, d)
+    out = torch.einsum("bhqc,hdc->bhqd", context, w_v)
+    out = out + weights.view(b, rh, lq, lk).sum(-1, keepdim=True) * b_v
+    return F.linear(out.permute(0, 2, 1, 3).reshape(b, lq, rh * d), w.w_out, w.b_out)
 
 
 def _key_padding_attention(
-    layer: nn.MultiheadAttention,
+    w: PackedLayers,
+    heads: int,
     q: torch.Tensor,
     k: torch.Tensor,
     v: torch.Tensor,
@@ -127,18 +222,17 @@ def _key_padding_attention(
     masks: torch.Tensor | None,
     dropout_p: float,
 ) -> torch.Tensor:
-    """`summed_attention` of one layer whose mask is the same for every query ((B, 1, 1, Lk)
-    bool, True = masked) or None, from its projected q (B * heads, Lq, d) and k, v
-    (B * heads, Lk, d), through `F.scaled_dot_product_attention`: its fused CPU kernel takes
-    such a mask without materialising one per score (about 2x faster for the agent-agent
-    self-attention's 300 x 300 at C = 64)."""
-    heads = layer.num_heads
+    """`summed_attention` of one layer (weights `w`) whose mask is the same for every query
+    ((B, 1, 1, Lk) bool, True = masked) or None, from its projected q (B * heads, Lq, d) and
+    k, v (B * heads, Lk, d), through `F.scaled_dot_product_attention`: its fused CPU kernel
+    takes such a mask without materialising one per score (about 2x faster for the
+    agent-agent self-attention's 300 x 300 at C = 64)."""
     lq, d = q.shape[1], q.shape[2]
     q4, k4, v4 = (t.view(b, heads, t.shape[1], d) for t in (q, k, v))
     mask = None if masks is None else ~masks  # (B, 1, 1, Lk), True = attend
     out = F.scaled_dot_product_attention(q4, k4, v4, attn_mask=mask, dropout_p=dropout_p)
     out = out.transpose(1, 2).reshape(b, lq, heads * d)
-    return F.linear(out, layer.out_proj.weight, layer.out_proj.bias)
+    return F.linear(out, w.w_out, w.b_out)
 
 
 @dataclass(frozen=True, eq=False)
@@ -151,6 +245,14 @@ class Placement:
     xy: torch.Tensor
     uv: torch.Tensor
     embed: torch.Tensor
+
+    def expand(self, *sizes: int) -> Placement:
+        """The same placement broadcast to leading dims `sizes` (no copy)."""
+        return Placement(
+            self.xy.expand(*sizes, 2),
+            self.uv.expand(*sizes, 2),
+            self.embed.expand(*sizes, self.embed.shape[-1]),
+        )
 
     def flatten(self, start_dim: int, end_dim: int) -> Placement:
         """The same placement with dims start_dim ... end_dim (>= 0, before the last) merged."""

@@ -25,6 +25,7 @@ import torch
 from torch import nn
 
 from learned.perception.deformable_attention import MSDeformAttn, MSDeformAttnConfig
+from learned.planning.few_query_deform_attn import deform_attn_project_after
 from learned.planning.key_object_attention import KeyObjectAttention
 from learned.planning.planning_blocks import Placement, mlp
 from learned.planning.prediction_planning_config import PredictionPlanningConfig
@@ -124,12 +125,9 @@ class PlanningLayer(nn.Module):
         e3 = e2
         if self.bev_attn is not None:
             grid = tokens.grid
-            y = self.bev_attn(
-                e2,
-                tokens.bev,
-                reference_points=ego_at.uv,
-                spatial_shapes=[(grid.bev_h, grid.bev_w)],
-                query_pos=ego_at.embed,
+            shapes = [(grid.bev_h, grid.bev_w)]
+            y = deform_attn_project_after(  # 3 queries: project the 48 samples, not the BEV
+                self.bev_attn, e2, tokens.bev, ego_at.uv, shapes, query_pos=ego_at.embed
             )
             e3 = self.bev_norm(y)  # eq. 4 (MSDeformAttn adds the residual itself)
         h = torch.cat([e1, e2, e3], dim=-1)

@@ -104,12 +104,12 @@ class PredictionPlanning(nn.Module):
 
         # The agent modes are held mode-major, (B, K, A, ...), so A^k of eq. 1 is [:, k]; the
         # outputs are agent-major (B, A, K, ...) as `PredictionPlanningOutput` documents.
-        agent_xy = tokens.agent_xy.detach()[:, None].expand(b, k, a, 2)  # current positions
-        agents_at = self.pos_embed.place(agent_xy, grid)
+        # current positions; at the start every mode of an agent is at the agent (placed once)
+        agents_at = self.pos_embed.place(tokens.agent_xy.detach()[:, None], grid).expand(b, k, a)
         queries = (tokens.agent_queries[:, None] + self.agent_mode_embed[:, None]).flatten(1, 2)
         mode_valid = tokens.agent_valid[:, None].expand(b, k, a).flatten(1, 2)  # (B, K * A)
         ego = self.ego_queries(b, tokens.ego_status)
-        ego_xy = agent_xy.new_zeros(b, e, 2)  # the ego starts at the origin
+        ego_xy = agents_at.xy.new_zeros(b, e, 2)  # the ego starts at the origin
         agent_steps: list[torch.Tensor] = []
         ego_steps: list[torch.Tensor] = []
         ego_starts: list[torch.Tensor] = []
@@ -120,13 +120,18 @@ class PredictionPlanning(nn.Module):
             ego_at = self.pos_embed.place(ego_xy, grid)
             agent_map_masks = ego_map_masks = None
             if cfg.interactions.map:  # both processes' key-object masks on the map, at once
+                modes = 1 if i == 0 else k  # at the start the modes share their agent's masks
                 map_masks = key_object_masks(
-                    torch.cat([agents_at.xy.flatten(1, 2), ego_xy], dim=1),
+                    torch.cat([agents_at.xy[:, :modes].flatten(1, 2), ego_xy], dim=1),
                     tokens.map_points,
                     cfg.ranges_m,
                     tokens.map_valid,
                 )
-                agent_map_masks, ego_map_masks = map_masks.split([k * a, e], dim=2)
+                agent_map_masks, ego_map_masks = map_masks.split([modes * a, e], dim=2)
+                if modes == 1:
+                    r, m = map_masks.shape[1], map_masks.shape[3]
+                    agent_map_masks = agent_map_masks[:, :, None].expand(b, r, k, a, m)
+                    agent_map_masks = agent_map_masks.reshape(b, r, k * a, m)
             queries, a_off = self.prediction[i](
                 queries,
                 agents_at.flatten(1, 2),

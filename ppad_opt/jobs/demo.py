@@ -159,7 +159,7 @@ def _baselines(out: Path, overwrite: bool) -> None:
 
     ego_mlp = ego_mlp_stage(ego_mlp_config(out), overwrite)
     val = open_cache(out / "cache" / "val")
-    closed = closedloop_stage(out, ego_mlp, SHIPPED_CHECKPOINT)
+    closed = closedloop_stage(out, ego_mlp, SHIPPED_CHECKPOINT, overwrite=overwrite)
     results = {"ppad": _ppad(out, val, out / "closedloop" / "ppad")}
     planners = {name: make_planner(name=name) for name in BASELINES}
     planners["ego-mlp"] = make_planner(checkpoint=ego_mlp)

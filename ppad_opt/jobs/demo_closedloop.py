@@ -5,18 +5,25 @@ against ground-truth agents, privileged), `constant-velocity`, the demo's ego-ML
 shipped checkpoint) raw and refined against its own forecasts. Each run is a
 `ppad closedloop` output folder under `out/closedloop/<planner>/`; the table (the columns of
 `TABLE_COLUMNS`, `format_table`) is written as `out/closedloop/table.md` and `table.json`. Every
-file is a pure function of the seed (timings only in each run's calls.csv), so a rerun writes
-the same bytes.
+file is a pure function of the seed (timings only in each run's calls.csv). A rerun reuses a
+planner's folder whose marker (`<planner>.done.json`) records the same job, world preset and
+checkpoint bytes (`tests/closedloop/test_job.py` shows that a drive is byte-identical however
+its scenarios are spread over processes).
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 from ppad_opt.atomic import atomic_write_text
 from ppad_opt.closedloop.job import ClosedLoopJob, run_job
+from ppad_opt.config import config_hash
+from ppad_opt.stage_marker import clear_marker, marker_matches, write_marker
+from ppad_opt.world.presets import preset
 
 __all__ = ["TABLE_COLUMNS", "closedloop_stage", "format_table"]
 
@@ -31,8 +38,38 @@ TABLE_COLUMNS: tuple[tuple[str, str, str], ...] = (
 )
 
 
-def closedloop_stage(out: Path, ego_mlp: Path, checkpoint: Path, seed: int = 0) -> dict[str, Any]:
-    """Drive every row's planner (module docstring); returns row label -> its aggregates."""
+def job_key(job: ClosedLoopJob) -> dict[str, Any]:
+    """What a closed-loop run is a function of: the job, its world preset's config and the
+    bytes of its checkpoint file."""
+    fields = asdict(job)
+    fields["refine_config"] = None if job.refine_config is None else config_hash(job.refine_config)
+    fields["cfg"] = config_hash(job.cfg)
+    digest = None
+    if job.checkpoint is not None:
+        digest = hashlib.sha256(Path(job.checkpoint).read_bytes()).hexdigest()
+    return {"stage": "closedloop", "job": fields, "world": config_hash(preset(job.world_preset)),
+            "checkpoint_sha256": digest}  # fmt: skip
+
+
+def _drive(job: ClosedLoopJob, out: Path, workers: int, overwrite: bool) -> dict[str, Any]:
+    """run_job(job) into `out` unless its marker records this job (then its closedloop.json)."""
+    marker, key = out.with_name(out.name + ".done.json"), job_key(job)
+    summary = out / "closedloop.json"
+    if not overwrite and marker_matches(marker, key) and summary.is_file():
+        print(f"closed loop: {out} is up to date")
+        loaded: dict[str, Any] = json.loads(summary.read_text(encoding="utf-8"))
+        return loaded
+    clear_marker(marker)
+    result = run_job(job, out, workers=workers, overwrite=True, progress=False)
+    write_marker(marker, key)
+    return result
+
+
+def closedloop_stage(
+    out: Path, ego_mlp: Path, checkpoint: Path, seed: int = 0, overwrite: bool = False
+) -> dict[str, Any]:
+    """Drive every row's planner (module docstring; a run already done for the same inputs is
+    reused unless `overwrite`); returns row label -> its aggregates."""
     root = out / "closedloop"
     runs: list[tuple[str, ClosedLoopJob, int]] = [
         ("expert", ClosedLoopJob("demo", seed, planner="expert"), 1),
@@ -43,7 +80,7 @@ def closedloop_stage(out: Path, ego_mlp: Path, checkpoint: Path, seed: int = 0) 
     ]
     rows: dict[str, Any] = {}
     for name, job, workers in runs:
-        summary = run_job(job, root / name, workers=workers, overwrite=True, progress=False)
+        summary = _drive(job, root / name, workers, overwrite)
         for variant, values in summary["variants"].items():
             label = name if name != "ppad" else f"ppad {variant}"
             rows[label] = values

@@ -111,6 +111,8 @@ def test_demo_ppad_beats_the_baselines_and_its_refined_plans_meet_the_limits(dem
 def test_demo_rerun_finds_everything_in_place_and_reproduces_it(rerun):
     again, before = rerun
     assert "up to date" in again.printed
+    for planner in ("expert", "pdm-closed", "constant-velocity", "ego-mlp", "ppad"):
+        assert f"closed loop: {again.out / 'closedloop' / planner} is up to date" in again.printed
     for name, value in before.items():
         if name.startswith("bytes:"):
             assert (again.out / name[6:]).read_bytes() == value, name

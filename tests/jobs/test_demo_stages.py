@@ -147,3 +147,32 @@ def test_a_finished_ego_mlp_run_is_trained_again_when_its_caches_change(caches, 
     assert not load_checkpoint(again).model_state["head.bias"].equal(before)
     assert demo.ego_mlp_stage(cfg, overwrite=True) == again  # overwrite: trained once more
     assert "trained 6 steps" in capsys.readouterr().out
+
+
+def test_a_closed_loop_run_is_reused_only_for_the_same_job_and_checkpoint_bytes(
+    tmp_path, monkeypatch
+):
+    """The demo's closed-loop stage (`_drive`): a second call with the same job reads the
+    folder back; another seed, `overwrite` or other checkpoint bytes drive again."""
+    from dataclasses import replace
+
+    from ppad_opt.closedloop.config import ClosedLoopConfig
+    from ppad_opt.closedloop.job import ClosedLoopJob
+    from ppad_opt.jobs import demo_closedloop as stage
+
+    job = ClosedLoopJob("tiny", planner="constant-velocity", cfg=ClosedLoopConfig(duration_s=2.0))
+    drives = Counter(stage.run_job)
+    monkeypatch.setattr(stage, "run_job", drives)
+    first = stage._drive(job, tmp_path / "cv", 1, overwrite=False)
+    assert stage._drive(job, tmp_path / "cv", 1, overwrite=False) == first
+    assert drives.calls == 1
+    stage._drive(replace(job, seed=1), tmp_path / "cv", 1, overwrite=False)
+    assert drives.calls == 2
+    stage._drive(replace(job, seed=1), tmp_path / "cv", 1, overwrite=True)
+    assert drives.calls == 3
+    ck = tmp_path / "a.pt"
+    ck.write_bytes(b"one")
+    with_ck = replace(job, planner=None, checkpoint=str(ck))
+    key = stage.job_key(with_ck)
+    ck.write_bytes(b"two")
+    assert stage.job_key(with_ck) != key and stage.job_key(job) != key

@@ -10,6 +10,7 @@ import pytest
 import torch
 from torch import nn
 
+from learned.planning import planning_blocks
 from learned.planning.key_object_attention import (
     KeyObjectAttention,
     key_distances,
@@ -191,21 +192,44 @@ def _per_range_loop(koa, query, key, q_xy, k_xy, valid, q_pos, k_pos):
     return torch.where(valid.any(dim=1)[:, None, None], out, torch.zeros_like(out))
 
 
+def _count_absorbed(monkeypatch) -> list[int]:
+    """Count the calls of the absorbed form (`planning_blocks._absorbed_attention`)."""
+    calls: list[int] = []
+    real = planning_blocks._absorbed_attention
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(planning_blocks, "_absorbed_attention", counted)
+    return calls
+
+
+# (Lq, Lk): 9 queries and 7 keys project the keys; 2 queries and 12 keys take the absorbed
+# form (keys and values raw, the projections on the query side)
+SIZES = [(9, 7, False), (2, 12, True)]
+
+
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 @pytest.mark.parametrize("ranges", [(math.inf, 15.0, 7.5), (math.inf,), (12.0, 4.0)])
 @pytest.mark.parametrize(("b", "points"), [(1, None), (3, None), (3, 4)])
-def test_batched_ranges_equal_the_per_range_loop(b, points, ranges, dtype):
+@pytest.mark.parametrize(("lq", "lk", "absorbed"), SIZES)
+def test_batched_ranges_equal_the_per_range_loop(
+    b, points, ranges, dtype, lq, lk, absorbed, monkeypatch
+):
     torch.manual_seed(0)
     koa = KeyObjectAttention(C, HEADS, ranges).to(dtype).eval()
     gen = torch.Generator().manual_seed(13)
-    q_xy, k_xy, valid = _positions(gen, b, 9, 7, points)
+    q_xy, k_xy, valid = _positions(gen, b, lq, lk, points)
     if b == 3:
         valid[1] = False  # a sample without any valid key
     q_xy, k_xy = q_xy.to(dtype), k_xy.to(dtype)
-    query, key = torch.randn(b, 9, C, dtype=dtype), torch.randn(b, 7, C, dtype=dtype)
-    q_pos, k_pos = torch.randn(b, 9, C, dtype=dtype), torch.randn(b, 7, C, dtype=dtype)
+    query, key = torch.randn(b, lq, C, dtype=dtype), torch.randn(b, lk, C, dtype=dtype)
+    q_pos, k_pos = torch.randn(b, lq, C, dtype=dtype), torch.randn(b, lk, C, dtype=dtype)
     want = _per_range_loop(koa, query, key, q_xy, k_xy, valid, q_pos, k_pos)
+    calls = _count_absorbed(monkeypatch)
     got = koa(query, key, q_xy, k_xy, valid, query_pos=q_pos, key_pos=k_pos)
+    assert bool(calls) == absorbed
     tol = 1e-6 if dtype == torch.float32 else 1e-12
     torch.testing.assert_close(got, want, rtol=0, atol=tol)
     masks = koa.range_masks(q_xy, k_xy, valid)
@@ -217,23 +241,26 @@ def test_batched_ranges_equal_the_per_range_loop(b, points, ranges, dtype):
         assert torch.equal(given, got)
 
 
-def test_batched_ranges_give_the_per_range_loop_gradients():
+@pytest.mark.parametrize(("lq", "lk", "absorbed"), [(5, 6, False), (2, 12, True)])
+def test_batched_ranges_give_the_per_range_loop_gradients(lq, lk, absorbed, monkeypatch):
     torch.manual_seed(0)
     koa = KeyObjectAttention(C, HEADS).double().train()  # dropout 0: deterministic
     gen = torch.Generator().manual_seed(2)
-    q_xy, k_xy, valid = _positions(gen, 2, 5, 6, 3)
+    q_xy, k_xy, valid = _positions(gen, 2, lq, lk, 3)
+    calls = _count_absorbed(monkeypatch)
     grads = []
     for run in (koa, lambda *args: _per_range_loop(koa, *args)):
         koa.zero_grad()
         inputs = [
             torch.randn(*shape, dtype=torch.float64, generator=torch.Generator().manual_seed(i))
-            for i, shape in enumerate([(2, 5, C), (2, 6, C), (2, 5, C), (2, 6, C)])
+            for i, shape in enumerate([(2, lq, C), (2, lk, C), (2, lq, C), (2, lk, C)])
         ]
         for x in inputs:
             x.requires_grad_(True)
         query, key, q_pos, k_pos = inputs
         run(query, key, q_xy, k_xy, valid, q_pos, k_pos).sin().sum().backward()
         grads.append([p.grad.clone() for p in koa.parameters()] + [x.grad for x in inputs])
+    assert bool(calls) == absorbed
     for got, want in zip(*grads, strict=True):
         torch.testing.assert_close(got, want, rtol=1e-10, atol=1e-12)
 

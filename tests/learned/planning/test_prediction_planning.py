@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from learned.perception.bev_grid import BEVGridConfig, xy_to_normalised
+from learned.planning import planning_process
 from learned.planning.key_object_attention import KeyObjectAttention
 from learned.planning.one_shot_planner import OneShotPlanner
 from learned.planning.planning_process import PlanningLayer
@@ -147,22 +148,29 @@ def test_key_object_switch_selects_the_ranges():
             assert torch.isfinite(off.eval()(make_tokens(2)).ego_plans).all()
 
 
-def _capture_bev_reference_points(model: PredictionPlanning) -> list[torch.Tensor]:
+def _capture_bev_reference_points(model: PredictionPlanning, monkeypatch) -> list[torch.Tensor]:
+    """The reference points each Planning process's BEV attention is called with (it runs
+    through `deform_attn_project_after`, not the module's forward)."""
     seen: list[torch.Tensor] = []
-
-    def hook(_module, _args, kwargs):
-        seen.append(kwargs["reference_points"].clone())
-
+    attentions = []
     for layer in model.planning:
         assert isinstance(layer, PlanningLayer) and layer.bev_attn is not None
-        layer.bev_attn.register_forward_pre_hook(hook, with_kwargs=True)
+        attentions.append(layer.bev_attn)
+    real = planning_process.deform_attn_project_after
+
+    def recording(attn, query, value, reference_points, *args, **kwargs):
+        assert any(attn is a for a in attentions)
+        seen.append(reference_points.clone())
+        return real(attn, query, value, reference_points, *args, **kwargs)
+
+    monkeypatch.setattr(planning_process, "deform_attn_project_after", recording)
     return seen
 
 
 @pytest.mark.parametrize("iterations", [6, 3])
-def test_ego_start_override_sets_the_ego_reference_points(iterations):
+def test_ego_start_override_sets_the_ego_reference_points(iterations, monkeypatch):
     model = build("iterative", small_cfg(num_iterations=iterations)).eval()
-    seen = _capture_bev_reference_points(model)
+    seen = _capture_bev_reference_points(model, monkeypatch)
     tokens = make_tokens(2)
     override = torch.randn(2, T, 2) * 3 + torch.tensor([0.0, 5.0])
     with torch.no_grad():
