@@ -356,9 +356,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return _run(argv)
     except KeyboardInterrupt:
+        _close_progress_bars()  # the line is the message's, not the end of a bar's
         name = f"ppad {argv[0]}" if argv else "ppad"
         print(f"{name}: interrupted", file=sys.stderr)
         return 130
+
+
+def _close_progress_bars() -> None:
+    """Close the tqdm bars an interrupt left open: each ends its line, so a message printed
+    next starts on its own line (otherwise it lands after the bar's last redraw)."""
+    from tqdm import tqdm
+
+    for bar in list(getattr(tqdm, "_instances", ())):
+        bar.close()
 
 
 if __name__ == "__main__":

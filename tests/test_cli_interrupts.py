@@ -142,3 +142,22 @@ def test_ctrl_c_in_any_command_is_caught(
     else:
         assert err == f"ppad {command}: interrupted\n"
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_interrupt_line_is_not_appended_to_an_open_progress_bar(monkeypatch, capsys):
+    """A bar drawn when Ctrl-C arrives is closed first (its line ended), so the message is a
+    line of its own (the real-signal test above catches the bar only when it was drawn)."""
+    from tqdm import tqdm
+
+    import ppad_opt.cli as cli
+
+    def interrupted(argv):
+        bar = tqdm(total=3, desc="convert", mininterval=0)
+        bar.update(1)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "_run", interrupted)
+    assert main(["convert"]) == 130
+    err = capsys.readouterr().err
+    assert "convert:" in err  # the bar was drawn
+    assert err.split("\n")[-2:] == ["ppad convert: interrupted", ""]
