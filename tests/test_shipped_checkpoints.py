@@ -1,7 +1,6 @@
-"""The shipped checkpoints are what `checkpoints/README.md` says: the camera-only one perceives
-from the cameras and reads no ego status anywhere; the one `ppad demo` still plans with feeds
-the ego status to the planner. Both load strictly into the network their stored config
-builds."""
+"""The shipped checkpoints are what `checkpoints/README.md` says: the one `ppad demo` plans with
+perceives from the cameras and reads no ego status anywhere; the labelled second one feeds the
+ego status to the planner. Both load strictly into the network their stored config builds."""
 
 from __future__ import annotations
 
@@ -16,8 +15,9 @@ from ppad_opt.jobs.demo import SHIPPED_CHECKPOINT
 CHECKPOINTS = Path(__file__).resolve().parents[1] / "checkpoints"
 
 
-def test_the_camera_only_checkpoint_reads_no_ego_status():
-    ck = load_checkpoint(CHECKPOINTS / "ppad_tiny_camera_only.pt")  # verifies its sha256 file
+def test_the_demo_checkpoint_is_camera_only_and_reads_no_ego_status():
+    assert SHIPPED_CHECKPOINT == CHECKPOINTS / "ppad_tiny_demo.pt"
+    ck = load_checkpoint(SHIPPED_CHECKPOINT)  # verifies its sha256 file
     ppad = ck.config.model.ppad
     assert ck.config.model.name == "ppad" and ppad.perception == "camera"
     assert ppad.camera.bev.ego_status_in_bev is False
@@ -26,13 +26,12 @@ def test_the_camera_only_checkpoint_reads_no_ego_status():
     assert ck.config.data.data.perception == "camera"
 
 
-def test_the_demo_checkpoint_is_the_ego_status_one():
-    assert SHIPPED_CHECKPOINT == CHECKPOINTS / "ppad_tiny_demo.pt"
-    ck = load_checkpoint(SHIPPED_CHECKPOINT)
+def test_the_second_checkpoint_is_the_ego_status_one():
+    ck = load_checkpoint(CHECKPOINTS / "ppad_tiny_ego_status.pt")
     assert ck.config.model.ppad.prediction_planning.ego_status_in_planner is True
 
 
-@pytest.mark.parametrize("name", ["ppad_tiny_camera_only.pt", "ppad_tiny_demo.pt"])
+@pytest.mark.parametrize("name", ["ppad_tiny_demo.pt", "ppad_tiny_ego_status.pt"])
 def test_a_shipped_checkpoint_loads_strictly(name):
     ck = load_checkpoint(CHECKPOINTS / name)
     load_model_state(build_model(ck.config.model), ck.model_state, name)  # every key fits

@@ -14,7 +14,7 @@ from learned.training.train_config import TrainConfig
 from ppad_opt.config import from_dict, load_config, to_dict
 
 ROOT = Path(__file__).resolve().parents[3]
-SHIPPED = ROOT / "checkpoints" / "ppad_tiny_demo.pt"
+SHIPPED = ROOT / "checkpoints" / "ppad_tiny_ego_status.pt"  # stored before agent_agent
 AGENT_AGENT = "model.ppad.prediction_planning.interactions.agent_agent"
 
 
