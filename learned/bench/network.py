@@ -2,7 +2,9 @@
 
 - forward latency at batch 1 of a config (eval mode, `plan`), for the iterative PPAD planner
   and for the one-shot head at the same sizes, their calls alternated (the paper: 385 ms /
-  224 ms = 1.72 on a GPU; target here <= 1.3);
+  224 ms = 1.72 on a GPU; target here <= 1.3), and of the planner stage alone on the same
+  scene tokens, which says what one iteration costs against the whole one-shot head (the
+  rest of the network is the same in both);
 - training samples/s (forward, loss, backward, AdamW step) at the config's batch size;
 - parameter count and activation memory at batch 1 of a (large) config, on the meta device:
   nothing is allocated; the activations are the tensors autograd saves for backward in a
@@ -111,7 +113,9 @@ def synthetic_inputs(cfg: TrainConfig, batch_size: int, seed: int = 0) -> Batch:
 class NetworkBench:
     """forward_ms / one_shot_forward_ms: median batch-1 `plan` latency [ms] of the small
     config with the iterative and the one-shot planner; ratio = forward_ms /
-    one_shot_forward_ms; train_samples_per_s at train_batch; large_params and
+    one_shot_forward_ms; planner_ms / one_shot_planner_ms: the same for the planner stage
+    alone (`model.planner` on the model's own scene tokens); iterations: the iterative
+    planner's number of iterations; train_samples_per_s at train_batch; large_params and
     large_activation_gb: the large config's parameter count and activation memory
     [GB = 1e9 bytes] of a training forward at batch 1, float32 (module docstring)."""
 
@@ -121,6 +125,9 @@ class NetworkBench:
     forward_ms: float
     one_shot_forward_ms: float
     ratio: float
+    planner_ms: float
+    one_shot_planner_ms: float
+    iterations: int
     train_batch: int
     train_samples_per_s: float
     large_params: int
@@ -128,26 +135,43 @@ class NetworkBench:
     threads: int
     target_ratio: float = ITERATIVE_RATIO_TARGET
 
+    @property
+    def iteration_vs_one_shot(self) -> float:
+        """What one iteration of the iterative planner costs, in one-shot heads."""
+        return self.planner_ms / self.iterations / self.one_shot_planner_ms
 
-def _plan_ms_pair(
+
+def _alternated_ms(calls: list[Any], repeats: int) -> list[float]:
+    """Median latency [ms] of each call, the calls alternated (0, 1, 0, 1, ...) after two
+    warm-up rounds, so that a slow spell of a noisy machine hits all alike and their ratio
+    stays meaningful."""
+    for call in calls * 2:
+        call()  # warm-up
+    times: list[list[float]] = [[] for _ in calls]
+    for _ in range(repeats):
+        for i, call in enumerate(calls):
+            t0 = time.perf_counter()
+            call()
+            times[i].append((time.perf_counter() - t0) * 1e3)
+    return [statistics.median(t) for t in times]
+
+
+def _latencies(
     a: TrainConfig, b: TrainConfig, batch: Batch, repeats: int
-) -> tuple[float, float]:
-    """Median batch-1 `plan` latency [ms] of the models of `a` and `b`, their calls alternated
-    (a, b, a, b, ...) after two warm-up calls each, so that a slow spell of a noisy machine
-    hits both alike and the ratio stays meaningful."""
+) -> tuple[list[float], list[float]]:
+    """Batch-1 latencies [ms] of the models of `a` and `b`: `plan` of each (alternated), then
+    the planner stage alone on each model's own scene tokens (alternated)."""
     models: list[Any] = []
     for cfg in (a, b):
         torch.manual_seed(0)
         models.append(build_model(cfg.model).eval())
-    for model in models * 2:
-        model.plan(batch)  # warm-up
-    times: list[list[float]] = [[], []]
-    for _ in range(repeats):
-        for i, model in enumerate(models):
-            t0 = time.perf_counter()
-            model.plan(batch)
-            times[i].append((time.perf_counter() - t0) * 1e3)
-    return statistics.median(times[0]), statistics.median(times[1])
+    plan = _alternated_ms([lambda m=m: m.plan(batch) for m in models], repeats)
+    with torch.no_grad():
+        tokens = [m.scene_tokens(batch)[0] for m in models]
+        planner = _alternated_ms(
+            [lambda m=m, t=t: m.planner(t) for m, t in zip(models, tokens, strict=True)], repeats
+        )
+    return plan, planner
 
 
 def _train_rate(cfg: TrainConfig, steps: int) -> float:
@@ -224,7 +248,7 @@ def bench_network(
             ),
         ),
     )
-    forward, single = _plan_ms_pair(small, one_shot, batch, repeats)
+    (forward, single), (planner, one_planner) = _latencies(small, one_shot, batch, repeats)
     rate = _train_rate(small, train_steps)
     params, act = activation_estimate(large)
     return NetworkBench(
@@ -234,6 +258,9 @@ def bench_network(
         forward_ms=forward,
         one_shot_forward_ms=single,
         ratio=forward / single,
+        planner_ms=planner,
+        one_shot_planner_ms=one_planner,
+        iterations=ppad.prediction_planning.num_iterations,
         train_batch=small.data.batch_size,
         train_samples_per_s=rate,
         large_params=params,
@@ -252,6 +279,9 @@ def format_network_bench(r: NetworkBench) -> str:
             f"  forward (plan), one-shot head       {r.one_shot_forward_ms:10.1f} ms",
             f"  ratio iterative / one-shot {r.ratio:.2f} (target <= {r.target_ratio:g}: {met}; "
             "paper 385 / 224 = 1.72 on a GPU)",
+            f"  {f'planner alone, {r.iterations} iterations':34s}{r.planner_ms:10.1f} ms",
+            f"  {'planner alone, one-shot head':34s}{r.one_shot_planner_ms:10.1f} ms",
+            f"  one iteration costs {r.iteration_vs_one_shot:.2f} one-shot heads",
             f"  training {r.train_samples_per_s:.2f} samples/s at batch {r.train_batch} "
             "(forward, loss, backward, AdamW)",
             f"size: {r.large_config} at batch 1: {r.large_params / 1e6:.1f} M parameters, "

@@ -22,7 +22,13 @@ def test_bench_fields_are_consistent() -> None:
     assert r.ratio == pytest.approx(r.forward_ms / r.one_shot_forward_ms)
     assert r.forward_ms > 0 and r.one_shot_forward_ms > 0 and r.train_samples_per_s > 0
     assert r.train_batch == small.data.batch_size
-    assert "ratio iterative / one-shot" in format_network_bench(r)
+    assert r.planner_ms > 0 and r.one_shot_planner_ms > 0
+    assert r.iterations == small.model.ppad.prediction_planning.num_iterations
+    assert r.iteration_vs_one_shot == pytest.approx(
+        r.planner_ms / r.iterations / r.one_shot_planner_ms
+    )
+    table = format_network_bench(r)
+    assert "ratio iterative / one-shot" in table and "one-shot heads" in table
 
 
 def test_meta_sizes_grow_with_the_bev_and_count_parameters_exactly() -> None:
