@@ -6,9 +6,9 @@ shipped checkpoint) raw and refined against its own forecasts. Each run is a
 `ppad closedloop` output folder under `out/closedloop/<planner>/`; the table (the columns of
 `TABLE_COLUMNS`, `format_table`) is written as `out/closedloop/table.md` and `table.json`. Every
 file is a pure function of the seed (timings only in each run's calls.csv). A rerun reuses a
-planner's folder whose marker (`<planner>.done.json`) records the same job, world preset and
-checkpoint bytes (`tests/closedloop/test_job.py` shows that a drive is byte-identical however
-its scenarios are spread over processes).
+planner's folder whose marker (`<planner>.done.json`) records the same job, world preset,
+checkpoint bytes and source code (`tests/closedloop/test_job.py` shows that a drive is
+byte-identical however its scenarios are spread over processes).
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import asdict
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -38,9 +39,23 @@ TABLE_COLUMNS: tuple[tuple[str, str, str], ...] = (
 )
 
 
+PACKAGES = ("ppad_opt", "refine", "learned")
+
+
+@lru_cache(maxsize=1)
+def code_digest() -> str:
+    """sha256 of the Python sources of `PACKAGES` (relative paths and bytes, sorted): a drive
+    made by other code is driven again."""
+    root = Path(__file__).resolve().parents[2]
+    h = hashlib.sha256()
+    for path in sorted(p for name in PACKAGES for p in (root / name).rglob("*.py")):
+        h.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes())
+    return h.hexdigest()
+
+
 def job_key(job: ClosedLoopJob) -> dict[str, Any]:
-    """What a closed-loop run is a function of: the job, its world preset's config and the
-    bytes of its checkpoint file."""
+    """What a closed-loop run is a function of: the job, its world preset's config, the bytes
+    of its checkpoint file and the code (`code_digest`)."""
     fields = asdict(job)
     fields["refine_config"] = None if job.refine_config is None else config_hash(job.refine_config)
     fields["cfg"] = config_hash(job.cfg)
@@ -48,7 +63,7 @@ def job_key(job: ClosedLoopJob) -> dict[str, Any]:
     if job.checkpoint is not None:
         digest = hashlib.sha256(Path(job.checkpoint).read_bytes()).hexdigest()
     return {"stage": "closedloop", "job": fields, "world": config_hash(preset(job.world_preset)),
-            "checkpoint_sha256": digest}  # fmt: skip
+            "checkpoint_sha256": digest, "code": code_digest()}  # fmt: skip
 
 
 def _drive(job: ClosedLoopJob, out: Path, workers: int, overwrite: bool) -> dict[str, Any]:

@@ -153,7 +153,7 @@ def test_a_closed_loop_run_is_reused_only_for_the_same_job_and_checkpoint_bytes(
     tmp_path, monkeypatch
 ):
     """The demo's closed-loop stage (`_drive`): a second call with the same job reads the
-    folder back; another seed, `overwrite` or other checkpoint bytes drive again."""
+    folder back; another seed, `overwrite`, other checkpoint bytes or other code drive again."""
     from dataclasses import replace
 
     from ppad_opt.closedloop.config import ClosedLoopConfig
@@ -176,3 +176,7 @@ def test_a_closed_loop_run_is_reused_only_for_the_same_job_and_checkpoint_bytes(
     key = stage.job_key(with_ck)
     ck.write_bytes(b"two")
     assert stage.job_key(with_ck) != key and stage.job_key(job) != key
+    assert key["code"] == stage.code_digest() and len(key["code"]) == 64
+    monkeypatch.setattr(stage, "code_digest", lambda: "other code")
+    stage._drive(replace(job, seed=1), tmp_path / "cv", 1, overwrite=False)
+    assert drives.calls == 4
