@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 import statistics
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -39,6 +40,7 @@ __all__ = [
     "NetworkBench",
     "activation_estimate",
     "bench_network",
+    "dispatched_ops",
     "format_network_bench",
     "ring_cameras",
     "synthetic_inputs",
@@ -114,7 +116,10 @@ class NetworkBench:
     """forward_ms / one_shot_forward_ms: median batch-1 `plan` latency [ms] of the small
     config with the iterative and the one-shot planner; ratio = forward_ms /
     one_shot_forward_ms; planner_ms / one_shot_planner_ms: the same for the planner stage
-    alone (`model.planner` on the model's own scene tokens); iterations: the iterative
+    alone (`model.planner` on the model's own scene tokens); planner_ops /
+    one_shot_planner_ops: the tensor operations one call of each planner dispatches
+    (`dispatched_ops`: the same on every machine, unlike the times, so a change of "fewer,
+    larger kernels" shows in it whatever the noise); iterations: the iterative
     planner's number of iterations; train_samples_per_s at train_batch; large_params and
     large_activation_gb: the large config's parameter count and activation memory
     [GB = 1e9 bytes] of a training forward at batch 1, float32 (module docstring)."""
@@ -127,6 +132,8 @@ class NetworkBench:
     ratio: float
     planner_ms: float
     one_shot_planner_ms: float
+    planner_ops: int
+    one_shot_planner_ops: int
     iterations: int
     train_batch: int
     train_samples_per_s: float
@@ -156,11 +163,25 @@ def _alternated_ms(calls: list[Any], repeats: int) -> list[float]:
     return [statistics.median(t) for t in times]
 
 
+def dispatched_ops(call: Callable[[], Any]) -> int:
+    """How many ATen operations `call()` dispatches from Python (views and copies included,
+    the ops that others call inside themselves not counted), read with `torch.profiler`."""
+    from torch.profiler import ProfilerActivity, profile
+
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        call()
+    events = [e for e in prof.events() if e.name.startswith("aten::")]
+    return sum(
+        1 for e in events if e.cpu_parent is None or not e.cpu_parent.name.startswith("aten::")
+    )
+
+
 def _latencies(
     a: TrainConfig, b: TrainConfig, batch: Batch, repeats: int
-) -> tuple[list[float], list[float]]:
+) -> tuple[list[float], list[float], list[int]]:
     """Batch-1 latencies [ms] of the models of `a` and `b`: `plan` of each (alternated), then
-    the planner stage alone on each model's own scene tokens (alternated)."""
+    the planner stage alone on each model's own scene tokens (alternated); and the ops one
+    call of each planner dispatches."""
     models: list[Any] = []
     for cfg in (a, b):
         torch.manual_seed(0)
@@ -168,10 +189,10 @@ def _latencies(
     plan = _alternated_ms([lambda m=m: m.plan(batch) for m in models], repeats)
     with torch.no_grad():
         tokens = [m.scene_tokens(batch)[0] for m in models]
-        planner = _alternated_ms(
-            [lambda m=m, t=t: m.planner(t) for m, t in zip(models, tokens, strict=True)], repeats
-        )
-    return plan, planner
+        calls = [lambda m=m, t=t: m.planner(t) for m, t in zip(models, tokens, strict=True)]
+        planner = _alternated_ms(calls, repeats)
+        ops = [dispatched_ops(call) for call in calls]
+    return plan, planner, ops
 
 
 def _train_rate(cfg: TrainConfig, steps: int) -> float:
@@ -248,7 +269,9 @@ def bench_network(
             ),
         ),
     )
-    (forward, single), (planner, one_planner) = _latencies(small, one_shot, batch, repeats)
+    (forward, single), (planner, one_planner), (ops, one_ops) = _latencies(
+        small, one_shot, batch, repeats
+    )
     rate = _train_rate(small, train_steps)
     params, act = activation_estimate(large)
     return NetworkBench(
@@ -260,6 +283,8 @@ def bench_network(
         ratio=forward / single,
         planner_ms=planner,
         one_shot_planner_ms=one_planner,
+        planner_ops=ops,
+        one_shot_planner_ops=one_ops,
         iterations=ppad.prediction_planning.num_iterations,
         train_batch=small.data.batch_size,
         train_samples_per_s=rate,
@@ -282,6 +307,8 @@ def format_network_bench(r: NetworkBench) -> str:
             f"  {f'planner alone, {r.iterations} iterations':34s}{r.planner_ms:10.1f} ms",
             f"  {'planner alone, one-shot head':34s}{r.one_shot_planner_ms:10.1f} ms",
             f"  one iteration costs {r.iteration_vs_one_shot:.2f} one-shot heads",
+            f"  tensor ops per planner call: {r.planner_ops} iterative, "
+            f"{r.one_shot_planner_ops} one-shot",
             f"  training {r.train_samples_per_s:.2f} samples/s at batch {r.train_batch} "
             "(forward, loss, backward, AdamW)",
             f"size: {r.large_config} at batch 1: {r.large_params / 1e6:.1f} M parameters, "

@@ -322,14 +322,12 @@ class MSDeformAttn(nn.Module):
             grouped = offsets.view(b, q, heads, n_levels, n_points // z, z, 2)
             locations = (ref[:, :, None, None, None] + grouped).flatten(4, 5)
             return locations, weights
-        if ref.ndim == 3 and ref.shape == (b, q, 2):
-            ref = ref[:, :, None, :]
-        elif ref.ndim != 4 or ref.shape != (b, q, n_levels, 2):
+        if ref.shape != (b, q, 2) and ref.shape != (b, q, n_levels, 2):
             raise ValueError(
                 f"reference_points must have shape (B={b}, Q={q}, 2) or (B, Q, L={n_levels}, 2)"
                 f" (or (B, Q, Z, 2) with z_anchors=True), got {tuple(ref.shape)}"
             )
-        return ref[:, :, None, :, None, :] + offsets, weights
+        return ref.reshape(b, q, 1, -1, 1, 2) + offsets, weights  # (B, Q, 1, 1 or L, 1, 2)
 
     def forward(
         self,

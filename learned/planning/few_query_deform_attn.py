@@ -23,7 +23,26 @@ import torch.nn.functional as F
 
 from learned.perception.deformable_attention import MSDeformAttn
 
-__all__ = ["deform_attn_project_after"]
+__all__ = ["deform_attn_project_after", "sampling_maps"]
+
+
+def sampling_maps(
+    value: torch.Tensor, spatial_shapes: Sequence[tuple[int, int]]
+) -> list[torch.Tensor]:
+    """The maps `deform_attn_project_after` samples: per level, (B, C + 1, H_l, W_l), the raw
+    channels of value (B, S, C) plus the ones channel. They depend on the value alone, so a
+    caller that attends to the same value several times (the Planning process of every
+    iteration reads the same BEV) builds them once."""
+    b, s, c = value.shape
+    if sum(h * w for h, w in spatial_shapes) != s:
+        raise ValueError(f"value has S={s} positions, spatial_shapes {list(spatial_shapes)} differ")
+    raw = torch.cat([value, value.new_ones(b, s, 1)], dim=-1)  # the ones channel: in-map weight
+    return [
+        raw_l.transpose(1, 2).reshape(b, c + 1, h, w)
+        for raw_l, (h, w) in zip(
+            raw.split([h * w for h, w in spatial_shapes], dim=1), spatial_shapes, strict=True
+        )
+    ]
 
 
 def deform_attn_project_after(
@@ -33,9 +52,11 @@ def deform_attn_project_after(
     reference_points: torch.Tensor,
     spatial_shapes: Sequence[tuple[int, int]],
     query_pos: torch.Tensor | None = None,
+    maps: Sequence[torch.Tensor] | None = None,
 ) -> torch.Tensor:
     """attn(query, value, reference_points, spatial_shapes, query_pos=query_pos) (module
-    docstring): (B, Q, C), the residual included.
+    docstring): (B, Q, C), the residual included; maps: `sampling_maps(value,
+    spatial_shapes)` when the caller has them, else built here.
 
     query: (B, Q, C); value: (B, S, C), the levels of `spatial_shapes` ((H_l, W_l) pairs)
     flattened row-major and concatenated; reference_points: (B, Q, 2) or (B, Q, L, 2)
@@ -45,22 +66,19 @@ def deform_attn_project_after(
     if device in ("cpu", "cuda") and torch.is_autocast_enabled(device):
         return attn(query, value, reference_points, spatial_shapes, query_pos=query_pos)
     cfg = attn.cfg
-    b, s, c = value.shape
+    b, _, c = value.shape
     heads, d = cfg.num_heads, c // cfg.num_heads
-    if sum(h * w for h, w in spatial_shapes) != s:
-        raise ValueError(f"value has S={s} positions, spatial_shapes {list(spatial_shapes)} differ")
+    if maps is None:
+        maps = sampling_maps(value, spatial_shapes)
     q = query if query_pos is None else query + query_pos
     locations, weights = attn.sampling(q, reference_points, spatial_shapes)
     nq, p = locations.shape[1], locations.shape[4]
     grids = 2.0 * locations - 1.0  # (B, Q, heads, L, P, 2), grid_sample's [-1, 1]
-    raw = torch.cat([value, value.new_ones(b, s, 1)], dim=-1)  # the ones channel: in-map weight
     summed = value.new_zeros(b, c + 1, nq * heads)
-    for level, raw_l in enumerate(raw.split([h * w for h, w in spatial_shapes], dim=1)):
-        h, w = spatial_shapes[level]
-        maps = raw_l.transpose(1, 2).reshape(b, c + 1, h, w)
+    for level, map_l in enumerate(maps):
         grid = grids[:, :, :, level].reshape(b, nq * heads, p, 2)  # row q * heads + head
         sampled = F.grid_sample(
-            maps, grid, mode="bilinear", padding_mode="zeros", align_corners=False
+            map_l, grid, mode="bilinear", padding_mode="zeros", align_corners=False
         )  # (B, C + 1, Q * heads, P)
         a = weights[:, :, :, level].reshape(b, 1, nq * heads, p)
         summed = summed + (sampled * a).sum(dim=-1)

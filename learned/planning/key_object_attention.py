@@ -40,7 +40,11 @@ Computation: the masks of all ranges come from one distance matrix in one pass
 precomputed), and the R attention layers run as one batched attention with their own weights
 (`planning_blocks.summed_attention`: R x heads heads, the sum over ranges one output
 projection). That is the sum of the R `nn.MultiheadAttention` calls up to float rounding; in
-training their attention dropout is drawn in one call instead of R (same distribution).
+training their attention dropout is drawn in one call instead of R (same distribution). The
+pad key is in every finite-range call, its score `planning_blocks.PAD_SCORE_GAP` below its
+own, so that it takes all the weight of an empty row and none of another without a test of
+which rows are empty: off a CPU the module reads no tensor value to decide its work (no
+host-device sync).
 """
 
 from __future__ import annotations
@@ -79,6 +83,9 @@ def _check_range(max_dist_m: float) -> None:
         raise ValueError(f"key-object range must be > 0 m (inf allowed), got {max_dist_m}")
 
 
+_FEW_PAIRS = 16384  # query-point pairs up to which `key_distances` takes the difference form
+
+
 @torch.no_grad()
 def key_distances(query_xy: torch.Tensor, key_xy: torch.Tensor) -> torch.Tensor:
     """(B, Lq, Lk) [m] distances from each query position to each key, without gradients.
@@ -91,10 +98,18 @@ def key_distances(query_xy: torch.Tensor, key_xy: torch.Tensor) -> torch.Tensor:
     if k.ndim == 3:
         k = k[:, :, None]
     b, lk, p, _ = k.shape
+    if q.shape[1] * lk * p <= _FEW_PAIRS:  # few pairs: one exact difference-form kernel
+        dist = torch.cdist(
+            q.to(torch.float64),
+            k.reshape(b, lk * p, 2).to(torch.float64),
+            compute_mode="donot_use_mm_for_euclid_dist",
+        )
+        return dist.view(b, q.shape[1], lk, p).amin(dim=-1).to(q.dtype)
     # |q - k|^2 = |q|^2 + |k|^2 - 2 q.k as one matrix product with inner size 4, in float64:
     # its cancellation error (about 1e-16 x |q|^2, 1e-13 m^2 at 30 m) is far below float32's
     # resolution of the difference form, and one product plus one minimum over the points is
-    # 3x faster on a CPU than the six elementwise passes of the difference form
+    # 3x faster on a CPU than the six elementwise passes of the difference form (for many
+    # pairs, the map's; for a few, the ego's agents, `torch.cdist`'s one exact pass is faster)
     q64 = q.to(torch.float64)
     k64 = k.reshape(b, lk * p, 2).to(torch.float64)
     q_sq, k_sq = q64.square().sum(-1, keepdim=True), k64.square().sum(-1, keepdim=True)
@@ -114,12 +129,12 @@ def _masks_from_distances(
     """(B, R, Lq, Lk) bool, the mask of `key_object_mask` for each range s of ranges_m, from
     precomputed (B, Lq, Lk) distances (None: every range is inf)."""
     b, lk = key_valid.shape
-    invalid = ~key_valid[:, None, None, :]  # (B, 1, 1, Lk)
+    invalid = ~key_valid.view(b, 1, 1, lk)
     if dist is None:
         return invalid.expand(b, len(ranges_m), num_queries, lk)
-    # an inf range masks no valid key (dist > inf is False): the plain validity mask
-    limits = dist.new_tensor(ranges_m)[:, None, None]  # (R, 1, 1)
-    return (dist[:, None] > limits) | invalid
+    # an inf range masks no valid key (dist > inf is False): the plain validity mask; one
+    # comparison with each Python number (a tensor of the ranges would cost more ops)
+    return torch.stack([dist > r for r in ranges_m], dim=1) | invalid
 
 
 @torch.no_grad()
@@ -238,32 +253,41 @@ class KeyObjectAttention(nn.Module):
             k = q
         else:
             k = key if key_pos is None else key + key_pos
-        if masks is None and all(math.isinf(r) for r in self.ranges_m):
-            masks = (~key_valid)[:, None, None].expand(b, len(self.ranges_m), 1, key.shape[1])
-        elif masks is None:
-            masks = self.range_masks(query_xy, key_xy, key_valid)  # (B, R, Lq, Lk), True = masked
-        elif masks.dtype != torch.bool or masks.shape != (b, len(self.ranges_m), lq, key.shape[1]):
-            raise ValueError(
-                f"masks must be bool of shape ({b}, {len(self.ranges_m)}, {lq}, {key.shape[1]}), "
-                f"got {masks.dtype} {tuple(masks.shape)}"
-            )
-        # sum_{s in S} MHCA_s(q, k, M(p_q, p_k, s)), the R layers in one batched attention,
-        # with a zero pad key open only in the rows that have no key in range (left out when
-        # no row needs it: it would be masked in every row); with only infinite ranges every
-        # query of a sample has the same mask, kept as (B, R, 1, Lk)
         layers = cast(list[nn.MultiheadAttention], list(self.attentions))
         if self.shared:
             layers = layers * len(self.ranges_m)
         packed = self._packed.get(layers)
         dropout_p = layers[0].dropout if self.training else 0.0
-        open_pad = masks.all(dim=-1, keepdim=True)  # (B, R, Lq or 1, 1)
-        values_known = masks.device.type != "meta"  # meta tensors (size estimates): keep the pad
-        if not values_known or bool(open_pad.any()):
+        no_key = ~key_valid.any(dim=1)  # (B,): such a sample's queries get 0
+        if masks is None and all(math.isinf(r) for r in self.ranges_m):
+            # key padding only, the same for every query: a sample without any valid key
+            # attends to all its keys (no row all masked, no pad key) and is zeroed below; no
+            # mask when every key is valid, tested on a CPU only (elsewhere the test would be
+            # a host-device sync, dearer than the mask)
+            pad_key = False
+            if key_valid.device.type == "cpu" and bool(key_valid.all()):
+                masks = None
+            else:
+                padding = ~key_valid & ~no_key.view(b, 1)
+                masks = padding.view(b, 1, 1, -1).expand(b, len(self.ranges_m), 1, key.shape[1])
+        else:
+            if masks is None:
+                masks = self.range_masks(query_xy, key_xy, key_valid)  # (B, R, Lq, Lk)
+            elif masks.dtype != torch.bool or masks.shape != (
+                b,
+                len(self.ranges_m),
+                lq,
+                key.shape[1],
+            ):
+                raise ValueError(
+                    f"masks must be bool of shape ({b}, {len(self.ranges_m)}, {lq}, "
+                    f"{key.shape[1]}), got {masks.dtype} {tuple(masks.shape)}"
+                )
+            # sum_{s in S} MHCA_s(q, k, M(p_q, p_k, s)), the R layers in one batched attention,
+            # with a zero pad key that takes the whole weight of a row with no key in range and
+            # none of any other (`summed_attention`'s pad_key: no test of which rows are empty)
+            pad_key = True
             pad = key.new_zeros(b, 1, c)
-            masks = torch.cat([masks, ~open_pad], dim=-1)
             k, key = torch.cat([k, pad], 1), torch.cat([key, pad], 1)
-        elif not bool(masks.any()):
-            masks = None  # every query sees every key: a pad key would be masked everywhere
-        out = summed_attention(layers, q, k, key, masks, dropout_p, packed)
-        no_key = ~key_valid.any(dim=1)[:, None, None]  # (B, 1, 1)
-        return out.masked_fill(no_key, 0.0)
+        out = summed_attention(layers, q, k, key, masks, dropout_p, packed, pad_key)
+        return out.masked_fill(no_key.view(b, 1, 1), 0.0)

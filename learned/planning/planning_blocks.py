@@ -34,6 +34,7 @@ from learned.perception.bev_grid import BEVGridConfig, xy_to_normalised
 from ppad_opt.types import EgoStatusIndex
 
 __all__ = [
+    "PAD_SCORE_GAP",
     "EgoQueries",
     "FeedForward",
     "PackCache",
@@ -62,31 +63,40 @@ def cross_attention(embed_dims: int, num_heads: int, dropout: float) -> nn.Multi
 
 @dataclass(frozen=True, eq=False)
 class PackedLayers:
-    """The weights of R `cross_attention` layers laid out for one batched attention:
-    w_in (3, R * C, C) and b_in (3, R * C), the q / k / v in-projections of the R layers side
-    by side (layer r at rows r * C ... (r + 1) * C - 1); w_out (C, R * C), their output
-    projections concatenated; b_out (C,), the sum of their output biases."""
+    """The weights of R `cross_attention` layers laid out for one batched attention, each
+    piece taken out once (the packing is cached outside autograd, so a call reads them with
+    no op): w_q / w_k / w_v (R * C, C) and b_q / b_k / b_v (R * C,), the q / k / v
+    in-projections of the R layers side by side (layer r at rows r * C ... (r + 1) * C - 1),
+    the q projection already multiplied by the softmax scale 1 / sqrt(head width) (no pass
+    over the scores for it); w_qk (2 R * C, C) and b_qk, the q and k projections stacked (one
+    product for self-attention); w_out (C, R * C), their output projections concatenated;
+    b_out (C,), the sum of their output biases."""
 
-    w_in: torch.Tensor
-    b_in: torch.Tensor
+    w_q: torch.Tensor
+    b_q: torch.Tensor
+    w_k: torch.Tensor
+    b_k: torch.Tensor
+    w_v: torch.Tensor
+    b_v: torch.Tensor
+    w_qk: torch.Tensor
+    b_qk: torch.Tensor
     w_out: torch.Tensor
     b_out: torch.Tensor
 
 
 def pack_layers(layers: Sequence[nn.MultiheadAttention]) -> PackedLayers:
     """`PackedLayers` of `layers` (differentiable: built from the parameters)."""
-    c = layers[0].embed_dim
-    if len(layers) == 1:
-        layer = layers[0]
-        return PackedLayers(
-            layer.in_proj_weight.view(3, c, c), layer.in_proj_bias.view(3, c),
-            layer.out_proj.weight, layer.out_proj.bias,
-        )  # fmt: skip
-    r = len(layers)
+    c, r = layers[0].embed_dim, len(layers)
+    scale = layers[0].in_proj_weight.new_tensor(
+        [1.0 / math.sqrt(c // layers[0].num_heads), 1.0, 1.0]
+    )
     w_in = torch.stack([layer.in_proj_weight.view(3, c, c) for layer in layers], dim=1)
     b_in = torch.stack([layer.in_proj_bias.view(3, c) for layer in layers], dim=1)
+    w_in = (w_in * scale[:, None, None, None]).view(3, r * c, c)
+    b_in = (b_in * scale[:, None, None]).view(3, r * c)
     return PackedLayers(
-        w_in.view(3, r * c, c), b_in.view(3, r * c),
+        w_in[0], b_in[0], w_in[1], b_in[1], w_in[2], b_in[2],
+        w_in[:2].reshape(2 * r * c, c), b_in[:2].reshape(2 * r * c),
         torch.cat([layer.out_proj.weight for layer in layers], dim=1),
         torch.stack([layer.out_proj.bias for layer in layers]).sum(dim=0),
     )  # fmt: skip
@@ -119,6 +129,7 @@ def summed_attention(
     masks: torch.Tensor | None = None,
     dropout_p: float = 0.0,
     packed: PackedLayers | None = None,
+    pad_key: bool = False,
 ) -> torch.Tensor:
     """sum_r layers[r](query, key, value, attn_mask=masks[:, r], need_weights=False)[0].
 
@@ -128,7 +139,11 @@ def summed_attention(
     query does not attend to the key in layer r (no row may be all True), or (B, R, 1, Lk),
     the same for every query (key padding), or None; dropout_p: attention-weight dropout (the
     layers' `dropout` in training, else 0); packed: `pack_layers(layers)` when the caller
-    keeps it (`PackCache`). Returns (B, Lq, C).
+    keeps it (`PackCache`); pad_key: the last key and value are a pad key (zeros) that masks
+    do not cover (masks then have Lk - 1 keys, and a row may be all True): its score is put
+    `PAD_SCORE_GAP` below its own, so that it takes the whole weight of a row whose keys are
+    all masked and none (exp underflows to 0) of any other row, with no test of which rows
+    are empty. Returns (B, Lq, C).
 
     All R layers at once, with their own weights: the in-projections of the R layers are one
     linear map each for q, k and v (their weights stacked), the R x heads attentions one
@@ -146,7 +161,7 @@ def summed_attention(
     # multiply-adds of the key / value projections and the per-head products, against those
     # of the absorbed form (`_absorbed_attention`), which wins for a few queries
     if lq * heads * (lk + d) < lk * c + lq * lk:
-        return _absorbed_attention(w, heads, query, key, value, masks, dropout_p)
+        return _absorbed_attention(w, heads, query, key, value, masks, dropout_p, pad_key)
 
     def split(y: torch.Tensor) -> torch.Tensor:
         """(B, L, R * C) -> (B * R * heads, L, d): head h of layer l of sample i at
@@ -154,25 +169,46 @@ def summed_attention(
         return y.reshape(b, -1, r * heads, d).transpose(1, 2).reshape(b * r * heads, -1, d)
 
     if key is query:  # q and k from one product
-        qk = F.linear(query, w.w_in[:2].reshape(2 * r * c, c), w.b_in[:2].reshape(2 * r * c))
+        qk = F.linear(query, w.w_qk, w.b_qk)
         q, k = split(qk[..., : r * c]), split(qk[..., r * c :])
     else:
-        q = split(F.linear(query, w.w_in[0], w.b_in[0]))
-        k = split(F.linear(key, w.w_in[1], w.b_in[1]))
-    v = split(F.linear(value, w.w_in[2], w.b_in[2]))
-    if r == 1 and (masks is None or masks.shape[2] == 1):  # one layer, key padding only
+        q = split(F.linear(query, w.w_q, w.b_q))
+        k = split(F.linear(key, w.w_k, w.b_k))
+    v = split(F.linear(value, w.w_v, w.b_v))
+    if r == 1 and not pad_key and (masks is None or masks.shape[2] == 1):  # key padding only
         return _key_padding_attention(w, heads, q, k, v, b, masks, dropout_p)
-    scores = torch.bmm(q, k.transpose(1, 2)).mul_(1.0 / math.sqrt(d))
-    if masks is not None:  # -inf where masked, broadcast over the heads of a layer (no copy)
-        additive = torch.zeros(b, r, 1, masks.shape[2], lk, dtype=q.dtype, device=q.device)
-        additive = additive.masked_fill_(masks[:, :, None], float("-inf"))
-        scores = scores.view(b, r, heads, lq, lk).add_(additive).view(b * r * heads, lq, lk)
+    scores = _masked_scores(torch.bmm(q, k.transpose(1, 2)), masks, b, r, heads, pad_key)
     weights = scores.softmax(dim=-1)  # (B * R * heads, Lq, Lk)
     if dropout_p > 0.0:
         weights = F.dropout(weights, dropout_p)
     out = torch.bmm(weights, v).view(b, r * heads, lq, d)
     out = out.transpose(1, 2).reshape(b, lq, r * c)  # layer l's output at l * C ... (l + 1) * C
     return F.linear(out, w.w_out, w.b_out)
+
+
+PAD_SCORE_GAP = 1e4  # how far below its own score a pad key is put (`summed_attention`)
+
+
+def _masked_scores(
+    scores: torch.Tensor,
+    masks: torch.Tensor | None,
+    b: int,
+    r: int,
+    heads: int,
+    pad_key: bool,
+) -> torch.Tensor:
+    """scores (B * R * heads, Lq, Lk), rows ordered (sample, layer, head, query) with -inf
+    written where `masks` (B, R, Lq or 1, Lk or Lk - 1 with a pad key) is True, broadcast over
+    the heads of a layer (no mask per head is built), and the pad key's column (the last)
+    lowered by `PAD_SCORE_GAP`; in place."""
+    lk = scores.shape[-1]
+    grouped = scores.view(b, r, heads, -1, lk)
+    if pad_key:
+        grouped[..., -1].sub_(PAD_SCORE_GAP)
+        grouped = grouped[..., :-1]
+    if masks is not None:
+        grouped.masked_fill_(masks[:, :, None], float("-inf"))
+    return scores
 
 
 def _absorbed_attention(
@@ -183,6 +219,7 @@ def _absorbed_attention(
     value: torch.Tensor,
     masks: torch.Tensor | None,
     dropout_p: float,
+    pad_key: bool = False,
 ) -> torch.Tensor:
     """`summed_attention` with the key and value projections moved to the query side, for a
     few queries and many keys (the ego's 3 queries against 50 agents): per head h,
@@ -192,21 +229,17 @@ def _absorbed_attention(
     projected. The same function up to float rounding, dropout included."""
     b, lq, c = query.shape
     lk = key.shape[1]
-    rh, d = w.w_in.shape[1] // (c // heads), c // heads  # R * heads, head width
-    q = F.linear(query, w.w_in[0], w.b_in[0]).view(b, lq, rh, d)
-    w_k = w.w_in[1].view(rh, d, c)
+    rh, d = w.w_q.shape[0] // (c // heads), c // heads  # R * heads, head width
+    q = F.linear(query, w.w_q, w.b_q).view(b, lq, rh, d)
+    w_k = w.w_k.view(rh, d, c)
     q_raw = torch.einsum("bqhd,hdc->bhqc", q, w_k).reshape(b, rh * lq, c)
-    scores = torch.bmm(q_raw, key.transpose(1, 2)).mul_(1.0 / math.sqrt(d))  # (B, RH Lq, Lk)
-    if masks is not None:  # (B, R, Lq or 1, Lk), broadcast over the heads of a layer
-        r = rh // heads
-        additive = torch.zeros(b, r, 1, masks.shape[2], lk, dtype=q.dtype, device=q.device)
-        additive = additive.masked_fill_(masks[:, :, None], float("-inf"))
-        scores = scores.view(b, r, heads, lq, lk).add_(additive).view(b, rh * lq, lk)
+    scores = torch.bmm(q_raw, key.transpose(1, 2))  # (B, RH Lq, Lk), q already scaled
+    scores = _masked_scores(scores, masks, b, rh // heads, heads, pad_key)
     weights = scores.softmax(dim=-1)
     if dropout_p > 0.0:
         weights = F.dropout(weights, dropout_p)
     context = torch.bmm(weights, value).view(b, rh, lq, c)  # sum_j a_j x_j
-    w_v, b_v = w.w_in[2].view(rh, d, c), w.b_in[2].view(rh, 1, d)
+    w_v, b_v = w.w_v.view(rh, d, c), w.b_v.view(rh, 1, d)
     out = torch.einsum("bhqc,hdc->bhqd", context, w_v)
     out = out + weights.view(b, rh, lq, lk).sum(-1, keepdim=True) * b_v
     return F.linear(out.permute(0, 2, 1, 3).reshape(b, lq, rh * d), w.w_out, w.b_out)
@@ -230,7 +263,9 @@ def _key_padding_attention(
     lq, d = q.shape[1], q.shape[2]
     q4, k4, v4 = (t.view(b, heads, t.shape[1], d) for t in (q, k, v))
     mask = None if masks is None else ~masks  # (B, 1, 1, Lk), True = attend
-    out = F.scaled_dot_product_attention(q4, k4, v4, attn_mask=mask, dropout_p=dropout_p)
+    out = F.scaled_dot_product_attention(  # q already scaled (`PackedLayers`)
+        q4, k4, v4, attn_mask=mask, dropout_p=dropout_p, scale=1.0
+    )
     out = out.transpose(1, 2).reshape(b, lq, heads * d)
     return F.linear(out, w.w_out, w.b_out)
 

@@ -21,6 +21,8 @@ without BEV). The last iteration builds no update MLP (nothing would read its ou
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import torch
 from torch import nn
 
@@ -80,6 +82,7 @@ class PlanningLayer(nn.Module):
         tokens: SceneTokens,
         map_pos: torch.Tensor,
         map_masks: torch.Tensor | None = None,
+        bev_maps: Sequence[torch.Tensor] | None = None,
     ) -> tuple[torch.Tensor | None, torch.Tensor]:
         """Plan the next waypoints of every ego mode.
 
@@ -88,7 +91,9 @@ class PlanningLayer(nn.Module):
         iteration's Prediction process, mode-major (agents[:, k] is A^k of eq. 1); agents_at:
         (B, K, A) `Placement` of their predicted positions p_A^{t+1}; tokens: the scene;
         map_pos: (B, M, C); map_masks: optional (B, R, 3, M) key-object masks of ego_at.xy
-        against the map (`KeyObjectAttention.range_masks`), computed here when None.
+        against the map (`KeyObjectAttention.range_masks`), computed here when None;
+        bev_maps: `few_query_deform_attn.sampling_maps` of the BEV (the same in every
+        iteration), built here when None.
         Returns the next ego queries (B, 3, C) (None without an update MLP) and the offsets
         (B, 3, T / N, 2) [m] per step.
         """
@@ -127,7 +132,7 @@ class PlanningLayer(nn.Module):
             grid = tokens.grid
             shapes = [(grid.bev_h, grid.bev_w)]
             y = deform_attn_project_after(  # 3 queries: project the 48 samples, not the BEV
-                self.bev_attn, e2, tokens.bev, ego_at.uv, shapes, query_pos=ego_at.embed
+                self.bev_attn, e2, tokens.bev, ego_at.uv, shapes, ego_at.embed, bev_maps
             )
             e3 = self.bev_norm(y)  # eq. 4 (MSDeformAttn adds the residual itself)
         h = torch.cat([e1, e2, e3], dim=-1)

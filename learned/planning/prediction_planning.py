@@ -29,7 +29,8 @@ batch without copies; each new set of positions is normalised and embedded once
 (`planning_blocks.Placement`), the agents' after their update serving this Planning process
 and the next Prediction process; the key-object masks against the map of both processes come
 from one distance matrix per iteration; each key-object attention runs its ranges as one
-batched attention (`planning_blocks.summed_attention`).
+batched attention (`planning_blocks.summed_attention`); the BEV maps the Planning processes
+sample (`few_query_deform_attn.sampling_maps`) are built once per forward.
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from learned.planning.few_query_deform_attn import sampling_maps
 from learned.planning.key_object_attention import key_object_masks
 from learned.planning.planning_blocks import EgoQueries, PositionEmbedding, mlp
 from learned.planning.planning_process import PlanningLayer
@@ -101,6 +103,10 @@ class PredictionPlanning(nn.Module):
         override = _check_override(ego_start_override, b, cfg.num_steps, tokens.agent_xy)
         grid = tokens.grid
         map_pos = self.pos_embed(tokens.map_points.mean(dim=2), grid)  # (B, M, C) centroids
+        # what the Planning processes sample from the BEV, the same in every iteration
+        bev_maps = (
+            sampling_maps(tokens.bev, [(grid.bev_h, grid.bev_w)]) if cfg.interactions.bev else None
+        )
 
         # The agent modes are held mode-major, (B, K, A, ...), so A^k of eq. 1 is [:, k]; the
         # outputs are agent-major (B, A, K, ...) as `PredictionPlanningOutput` documents.
@@ -146,9 +152,17 @@ class PredictionPlanning(nn.Module):
             # p_A^{t + T/N}, read by this Planning process and the next Prediction process
             agents_at = self.pos_embed.place(agents_at.xy + a_off.detach().sum(dim=3), grid)
             next_ego, e_off = self.planning[i](
-                ego, ego_at, queries.view(b, k, a, c), agents_at, tokens, map_pos, ego_map_masks
+                ego,
+                ego_at,
+                queries.view(b, k, a, c),
+                agents_at,
+                tokens,
+                map_pos,
+                ego_map_masks,
+                bev_maps,
             )
-            ego_starts.append(_step_starts(ego_xy, e_off, override, t0))
+            if override is not None:
+                ego_starts.append(_override_starts(ego_xy, override, t0, s))
             agent_steps.append(a_off)
             ego_steps.append(e_off)
             ego_xy = ego_xy + e_off.detach().sum(dim=2)
@@ -158,13 +172,17 @@ class PredictionPlanning(nn.Module):
         # (B, K, A, T, 2) -> (B, A, K, T, 2)
         agent_offsets = torch.cat(agent_steps, dim=3).transpose(1, 2).contiguous()
         ego_offsets = torch.cat(ego_steps, dim=2)  # (B, 3, T, 2)
+        ego_plans = ego_offsets.cumsum(dim=2)
+        if override is None:  # step t starts at the own plan point t - 1 (the origin for t = 0)
+            own = ego_plans.detach()[:, :, :-1]
+            ego_starts = [own.new_zeros(b, e, 1, 2), own]
         mode_logits = self.mode_score(queries).view(b, k, a).transpose(1, 2).contiguous()
         return PredictionPlanningOutput(
             agent_offsets=agent_offsets,
             agent_trajectories=tokens.agent_xy.detach()[:, :, None, None] + agent_offsets.cumsum(3),
             agent_mode_logits=mode_logits,
             ego_offsets=ego_offsets,
-            ego_plans=ego_offsets.cumsum(dim=2),
+            ego_plans=ego_plans,
             ego_start_xy=torch.cat(ego_starts, dim=2),
         )
 
@@ -183,14 +201,11 @@ def _check_override(
     return override.detach().to(like.dtype)
 
 
-def _step_starts(
-    ego_xy: torch.Tensor, offsets: torch.Tensor, override: torch.Tensor | None, t0: int
+def _override_starts(
+    ego_xy: torch.Tensor, override: torch.Tensor, t0: int, steps: int
 ) -> torch.Tensor:
-    """(B, 3, T/N, 2) [m] start of each step of the iteration beginning at step t0 with the ego
-    at ego_xy (B, 3, 2): override[:, t - 1] under an override, else the own plan point t - 1."""
-    b, e, s, _ = offsets.shape
-    if override is not None:
-        prev = [ego_xy] + [override[:, None, t - 1].expand(b, e, 2) for t in range(t0 + 1, t0 + s)]
-        return torch.stack(prev, dim=2)
-    own = ego_xy[:, :, None] + offsets.detach().cumsum(dim=2)  # plan points t0 ... t0 + s - 1
-    return torch.cat([ego_xy[:, :, None], own[:, :, :-1]], dim=2)
+    """(B, 3, steps, 2) [m] start of each step of the iteration beginning at step t0 under an
+    override, the ego at ego_xy (B, 3, 2): ego_xy, then override[:, t - 1]."""
+    b, e, _ = ego_xy.shape
+    prev = [override[:, None, t - 1].expand(b, e, 2) for t in range(t0 + 1, t0 + steps)]
+    return torch.stack([ego_xy, *prev], dim=2)

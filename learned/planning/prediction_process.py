@@ -31,6 +31,7 @@ from learned.perception.deformable_attention import MSDeformAttn, MSDeformAttnCo
 from learned.planning.key_object_attention import KeyObjectAttention
 from learned.planning.planning_blocks import (
     FeedForward,
+    PackCache,
     Placement,
     cross_attention,
     mlp,
@@ -61,6 +62,7 @@ class PredictionLayer(nn.Module):
         if inter.ego_agent:
             self.ego_attn = cross_attention(c, heads, drop)
             self.ego_norm = nn.LayerNorm(c)
+            self._ego_packed = PackCache()
         if inter.map:
             self.map_attn = KeyObjectAttention(
                 c, heads, cfg.ranges_m, drop, cfg.key_object_shared_layers
@@ -105,8 +107,15 @@ class PredictionLayer(nn.Module):
             queries = self.self_norm(queries + self.dropout(y))
         if self.ego_attn is not None:  # agents <- ego: one cross-attention layer
             drop = self.ego_attn.dropout if self.training else 0.0
+            layers = [self.ego_attn]
             y = summed_attention(
-                [self.ego_attn], queries + query_pos, ego + ego_at.embed, ego, None, drop
+                layers,
+                queries + query_pos,
+                ego + ego_at.embed,
+                ego,
+                None,
+                drop,
+                self._ego_packed.get(layers),
             )
             queries = self.ego_norm(queries + self.dropout(y))
         if self.map_attn is not None:

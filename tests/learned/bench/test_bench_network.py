@@ -3,8 +3,14 @@
 from __future__ import annotations
 
 import pytest
+import torch
 
-from learned.bench.network import activation_estimate, bench_network, format_network_bench
+from learned.bench.network import (
+    activation_estimate,
+    bench_network,
+    dispatched_ops,
+    format_network_bench,
+)
 from learned.training.train_config import TrainConfig
 from ppad_opt.config import load_config
 from tests.learned.models.test_ppad_model import SMALL, TINY
@@ -27,8 +33,21 @@ def test_bench_fields_are_consistent() -> None:
     assert r.iteration_vs_one_shot == pytest.approx(
         r.planner_ms / r.iterations / r.one_shot_planner_ms
     )
+    assert r.planner_ops > r.one_shot_planner_ops > 0  # N iterations dispatch more than one head
     table = format_network_bench(r)
     assert "ratio iterative / one-shot" in table and "one-shot heads" in table
+    assert f"{r.planner_ops} iterative" in table
+
+
+def test_dispatched_ops_counts_the_calls_made_from_python() -> None:
+    """One op per call from Python: an add, then a sum; a linear counts once (its matrix
+    product inside it does not); a view counts as an op too."""
+    x = torch.ones(4, 3)
+    w = torch.ones(2, 3)
+    assert dispatched_ops(lambda: x + 1) == 1
+    assert dispatched_ops(lambda: (x + 1).sum()) == 2
+    assert dispatched_ops(lambda: torch.nn.functional.linear(x, w)) == 1
+    assert dispatched_ops(lambda: x.view(12)) == 1
 
 
 def test_meta_sizes_grow_with_the_bev_and_count_parameters_exactly() -> None:

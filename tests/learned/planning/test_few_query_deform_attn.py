@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from learned.perception.deformable_attention import MSDeformAttn, MSDeformAttnConfig
-from learned.planning.few_query_deform_attn import deform_attn_project_after
+from learned.planning.few_query_deform_attn import deform_attn_project_after, sampling_maps
 
 SHAPES = {1: [(6, 4)], 2: [(6, 4), (3, 2)]}
 
@@ -42,6 +42,11 @@ def test_equals_the_module_forward(levels):
     # the ones channel matters: with reference points beyond the edge, dropping the bias
     # term would differ
     assert (ref < 0).any() or (ref > 1).any()
+    # maps built once by the caller (the planner: one BEV for every iteration) give the same
+    maps = sampling_maps(value, SHAPES[levels])
+    assert [tuple(m.shape) for m in maps] == [(2, 9, h, w) for h, w in SHAPES[levels]]
+    again = deform_attn_project_after(attn, query, value, ref, SHAPES[levels], pos, maps)
+    assert torch.equal(again, got)
 
 
 def test_gradients_equal_the_module_forward():

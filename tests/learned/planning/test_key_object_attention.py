@@ -70,6 +70,18 @@ def test_mask_equals_brute_force_distance_check(points, max_dist):
         assert mask.tolist() == _brute_force_mask(q, k, max_dist, valid)
 
 
+@pytest.mark.parametrize(("lq", "lk", "points"), [(3, 50, None), (20, 30, 20), (303, 30, 20)])
+def test_distances_equal_the_float64_difference_form_on_both_paths(lq, lk, points):
+    """A few query-point pairs take `torch.cdist` (the ego's 3 against 50 agents; 20 queries
+    against 30 polylines of 20 points), many the matrix-product form (303 queries against
+    them): both are the exact distances to float32 rounding."""
+    gen = torch.Generator().manual_seed(11)
+    q, k, _ = _positions(gen, 2, lq, lk, points)
+    pts = (k if points else k[:, :, None]).double()
+    want = (q.double()[:, :, None, None] - pts[:, None]).square().sum(-1).sqrt().amin(-1)
+    torch.testing.assert_close(key_distances(q, k).double(), want, rtol=0, atol=1e-5)
+
+
 def test_distances_use_the_nearest_point():
     q = torch.tensor([[[0.0, 0.0]]])
     k = torch.tensor([[[[3.0, 4.0], [6.0, 8.0]], [[-1.0, 0.0], [10.0, 0.0]]]])
@@ -328,3 +340,37 @@ def test_shared_layers_run_every_range_through_one_attention():
         mha_with_pad(attn, query, key, key, key_object_mask(q_xy, k_xy, s, valid)) for s in ranges
     )
     torch.testing.assert_close(got, want, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize(("lq", "absorbed"), [(9, False), (2, True)])
+def test_the_pad_key_is_exact_at_large_scores(lq, absorbed, monkeypatch):
+    """The pad key sits `PAD_SCORE_GAP` below its own score instead of being opened row by row:
+    with scores in the hundreds it still takes the whole weight of an empty row and exactly
+    none of any other (equal to the row-by-row rule), in both the batched and the absorbed
+    form."""
+    torch.manual_seed(0)
+    koa = KeyObjectAttention(C, HEADS, (6.0,)).double().eval()
+    gen = torch.Generator().manual_seed(21)
+    q_xy, k_xy, valid = _positions(gen, 2, lq, 12, None)
+    q_xy, k_xy = q_xy.double(), k_xy.double()
+    query = 40 * torch.randn(2, lq, C, generator=gen).double()
+    key = 40 * torch.randn(2, 12, C, generator=gen).double()
+    mask = key_object_mask(q_xy, k_xy, 6.0, valid)
+    assert mask.all(dim=-1).any() and not mask.all(dim=-1).all()  # both kinds of rows
+    calls = _count_absorbed(monkeypatch)
+    got = koa(query, key, q_xy, k_xy, valid)
+    assert bool(calls) == absorbed
+    want = mha_with_pad(koa.attentions[0], query, key, key, mask)
+    torch.testing.assert_close(got, want, rtol=0, atol=1e-9)
+
+
+def test_reads_no_values_to_decide_its_work():
+    """The module decides nothing from tensor values off a CPU (no host-device sync on an
+    accelerator): on the meta device, where reading a value raises, it runs for finite and
+    infinite ranges alike."""
+    for ranges in [(math.inf, 15.0, 7.5), (math.inf,)]:
+        koa = KeyObjectAttention(C, HEADS, ranges).to("meta").eval()
+        q_xy, k_xy = torch.zeros(2, 5, 2, device="meta"), torch.zeros(2, 4, 3, 2, device="meta")
+        valid = torch.zeros(2, 4, dtype=torch.bool, device="meta")
+        query, key = torch.zeros(2, 5, C, device="meta"), torch.zeros(2, 4, C, device="meta")
+        assert koa(query, key, q_xy, k_xy, valid).shape == (2, 5, C)
