@@ -5,6 +5,9 @@
   224 ms = 1.72 on a GPU; target here <= 1.3), and of the planner stage alone on the same
   scene tokens, which says what one iteration costs against the whole one-shot head (the
   rest of the network is the same in both);
+- the arithmetic of each stage (`arithmetic.stage_flops`: matrix-product FLOPs of the
+  perception and of each planner, for the small and the large config, on the meta device),
+  whose ratio is the latency ratio at equal FLOP rates, and the small config's measured rates;
 - training samples/s (forward, loss, backward, AdamW step) at the config's batch size;
 - parameter count and activation memory at batch 1 of a (large) config, on the meta device:
   nothing is allocated; the activations are the tensors autograd saves for backward in a
@@ -24,14 +27,19 @@ import math
 import statistics
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import torch
 
+from learned.bench.arithmetic import (
+    StageFlops,
+    current_frame_only,
+    meta_model,
+    one_shot_config,
+    stage_flops,
+)
 from learned.models.build import build_model
-from learned.perception.bev_grid import bev_pillar_points
-from learned.perception.spatial_cross_attention import SpatialCrossAttention, project_pillars
 from learned.training.train_config import TrainConfig
 from ppad_opt.data.batch import Batch
 
@@ -42,6 +50,7 @@ __all__ = [
     "bench_network",
     "dispatched_ops",
     "format_network_bench",
+    "network_record",
     "ring_cameras",
     "synthetic_inputs",
 ]
@@ -122,7 +131,11 @@ class NetworkBench:
     larger kernels" shows in it whatever the noise); iterations: the iterative
     planner's number of iterations; train_samples_per_s at train_batch; large_params and
     large_activation_gb: the large config's parameter count and activation memory
-    [GB = 1e9 bytes] of a training forward at batch 1, float32 (module docstring)."""
+    [GB = 1e9 bytes] of a training forward at batch 1, float32 (module docstring);
+    small_flops / large_flops: the matrix-product arithmetic of each config's stages
+    (`arithmetic.stage_flops`), whose ratio is the latency ratio if every FLOP took the same
+    time; small_flops_current / large_flops_current: the same with the current frame only
+    (`arithmetic.current_frame_only`: a kept previous BEV instead of the recomputed queue)."""
 
     small_config: str
     large_config: str
@@ -139,6 +152,10 @@ class NetworkBench:
     train_samples_per_s: float
     large_params: int
     large_activation_gb: float
+    small_flops: StageFlops
+    large_flops: StageFlops
+    small_flops_current: StageFlops
+    large_flops_current: StageFlops
     threads: int
     target_ratio: float = ITERATIVE_RATIO_TARGET
 
@@ -146,6 +163,18 @@ class NetworkBench:
     def iteration_vs_one_shot(self) -> float:
         """What one iteration of the iterative planner costs, in one-shot heads."""
         return self.planner_ms / self.iterations / self.one_shot_planner_ms
+
+    @property
+    def gflops_per_s(self) -> tuple[float, float, float]:
+        """The small config's matrix-product rates [GFLOP/s]: the iterative planner, the
+        one-shot head, and the rest of the iterative `plan` (its time less the planner's)."""
+        f = self.small_flops
+        rest_ms = self.forward_ms - self.planner_ms
+        return (
+            f.planner_gflop / self.planner_ms * 1e3,
+            f.one_shot_planner_gflop / self.one_shot_planner_ms * 1e3,
+            f.perception_gflop / rest_ms * 1e3 if rest_ms > 0 else float("nan"),
+        )
 
 
 def _alternated_ms(calls: list[Any], repeats: int) -> list[float]:
@@ -211,26 +240,10 @@ def _train_rate(cfg: TrainConfig, steps: int) -> float:
     return cfg.data.batch_size / statistics.median(times[1:])
 
 
-def _most_seen_queries(cfg: TrainConfig, batch: Batch) -> int:
-    """The most BEV queries one camera of `batch` sees (computed on the CPU)."""
-    assert cfg.model.ppad is not None
-    grid = cfg.model.ppad.camera.bev.grid
-    pillars = bev_pillar_points(grid)
-    _, hit = project_pillars(pillars, batch.lidar2img[:, -1], cfg.data.data.image_size)
-    return int(hit.any(-1).sum(-1).max())
-
-
 def activation_estimate(cfg: TrainConfig) -> tuple[int, int]:
     """(parameters, activation bytes) of `cfg`'s model at batch 1 (module docstring)."""
-    with torch.device("meta"):
-        model = build_model(cfg.model)
-    model.train()
     cpu_batch = synthetic_inputs(cfg, 1)
-    if cfg.model.ppad is not None and cfg.model.ppad.perception == "camera":
-        most = _most_seen_queries(cfg, cpu_batch)
-        for module in model.modules():
-            if isinstance(module, SpatialCrossAttention):
-                module.meta_max_len = most
+    model = meta_model(cfg, cpu_batch).train()
     params = {p.untyped_storage()._cdata for p in model.parameters()}
     seen: dict[int, int] = {}
 
@@ -258,22 +271,17 @@ def bench_network(
     assert small.model.ppad is not None
     batch = synthetic_inputs(small, 1)
     ppad = small.model.ppad
-    one_shot = replace(
-        small,
-        model=replace(
-            small.model,
-            ppad=replace(
-                ppad,
-                planner="one_shot",
-                noisy_trajectory=replace(ppad.noisy_trajectory, enabled=False),
-            ),
-        ),
-    )
+    one_shot = one_shot_config(small)
     (forward, single), (planner, one_planner), (ops, one_ops) = _latencies(
         small, one_shot, batch, repeats
     )
     rate = _train_rate(small, train_steps)
     params, act = activation_estimate(large)
+    flops = [
+        stage_flops(c, name, synthetic_inputs(c, 1))
+        for cfg, name in ((small, small_name), (large, large_name))
+        for c in (cfg, current_frame_only(cfg))
+    ]
     return NetworkBench(
         small_config=small_name,
         large_config=large_name,
@@ -290,8 +298,23 @@ def bench_network(
         train_samples_per_s=rate,
         large_params=params,
         large_activation_gb=act / 1e9,
+        small_flops=flops[0],
+        large_flops=flops[2],
+        small_flops_current=flops[1],
+        large_flops_current=flops[3],
         threads=torch.get_num_threads(),
     )
+
+
+def network_record(r: NetworkBench) -> dict[str, Any]:
+    """`r` as the JSON object `ppad bench model` writes: its fields, plus the arithmetic
+    ratios and the measured FLOP rates (properties, not fields)."""
+    record = asdict(r)
+    for key in ("small_flops", "large_flops", "small_flops_current", "large_flops_current"):
+        record[key]["ratio"] = getattr(r, key).ratio
+    rates = ("planner", "one_shot_planner", "rest_of_plan")
+    record["gflops_per_s"] = dict(zip(rates, r.gflops_per_s, strict=True))
+    return record
 
 
 def format_network_bench(r: NetworkBench) -> str:
@@ -309,9 +332,29 @@ def format_network_bench(r: NetworkBench) -> str:
             f"  one iteration costs {r.iteration_vs_one_shot:.2f} one-shot heads",
             f"  tensor ops per planner call: {r.planner_ops} iterative, "
             f"{r.one_shot_planner_ops} one-shot",
+            *_format_flops(r),
             f"  training {r.train_samples_per_s:.2f} samples/s at batch {r.train_batch} "
             "(forward, loss, backward, AdamW)",
             f"size: {r.large_config} at batch 1: {r.large_params / 1e6:.1f} M parameters, "
             f"training activations {r.large_activation_gb:.1f} GB (meta device estimate)",
         ]
     )
+
+
+def _format_flops(r: NetworkBench) -> list[str]:
+    """The arithmetic lines of `format_network_bench`."""
+    planner, one_shot, rest = r.gflops_per_s
+    lines = []
+    pairs = ((r.small_flops, r.small_flops_current), (r.large_flops, r.large_flops_current))
+    for f, current in pairs:
+        lines.append(
+            f"  arithmetic, {f.config}: perception {f.perception_gflop:.4g} GFLOP, planner "
+            f"{f.planner_gflop:.4g} iterative / {f.one_shot_planner_gflop:.4g} one-shot: "
+            f"ratio {f.ratio:.3f} at equal FLOP rates ({current.ratio:.3f} with the current "
+            f"frame only, perception {current.perception_gflop:.4g} GFLOP)"
+        )
+    lines.append(
+        f"  GFLOP/s, {r.small_config}: iterative planner {planner:.1f}, one-shot head "
+        f"{one_shot:.1f}, the rest of plan {rest:.1f}"
+    )
+    return lines

@@ -7,9 +7,10 @@ loop (ppad_opt/closedloop/bench.py).
 
 `ppad bench overfit`: the camera chain overfitting one demo scene (jobs/bench_overfit.py).
 
-`ppad bench model`: the learned network (learned/bench/attention.py, learned/bench/network.py):
-deformable attention through `grid_sample` against its per-point loop reference, the `tiny`
-network's latency (iterative / one-shot) and training rate, the `paper` network's size.
+`ppad bench model`: the learned network (learned/bench/attention.py, learned/bench/network.py,
+learned/bench/arithmetic.py): deformable attention through `grid_sample` against its per-point
+loop reference, the `tiny` network's latency (iterative / one-shot) and training rate, the
+arithmetic of both networks' stages, the `paper` network's size.
 
 Timings are wall-clock on this process with OpenCV limited to one thread, so "one core"
 targets are measured as such; machines are noisy, so compare numbers from one run.
@@ -171,7 +172,7 @@ def _bench_model(out: Path) -> int:
     from dataclasses import asdict
 
     from learned.bench.attention import bench_deformable_attention, format_deformable_bench
-    from learned.bench.network import bench_network, format_network_bench
+    from learned.bench.network import bench_network, format_network_bench, network_record
     from learned.training.train_config import TrainConfig
     from ppad_opt.config import load_config
 
@@ -182,7 +183,7 @@ def _bench_model(out: Path) -> int:
     network = bench_network(small, large, MODEL_BENCH_SMALL.stem, MODEL_BENCH_LARGE.stem)
     print(format_network_bench(network))
     out.mkdir(parents=True, exist_ok=True)
-    result = {"deformable_attention": asdict(deformable), "network": asdict(network)}
+    result = {"deformable_attention": asdict(deformable), "network": network_record(network)}
     atomic_write_json(out / "bench_model.json", result, indent=2)
     print(f"results: {out / 'bench_model.json'}")
     return 0

@@ -10,6 +10,7 @@ from learned.bench.network import (
     bench_network,
     dispatched_ops,
     format_network_bench,
+    network_record,
 )
 from learned.training.train_config import TrainConfig
 from ppad_opt.config import load_config
@@ -37,6 +38,17 @@ def test_bench_fields_are_consistent() -> None:
     table = format_network_bench(r)
     assert "ratio iterative / one-shot" in table and "one-shot heads" in table
     assert f"{r.planner_ops} iterative" in table
+    assert r.small_flops.planner_gflop > r.small_flops.one_shot_planner_gflop > 0
+    assert f"ratio {r.small_flops.ratio:.3f} at equal FLOP rates" in table
+    planner_rate, one_shot_rate, _ = r.gflops_per_s
+    assert planner_rate == pytest.approx(r.small_flops.planner_gflop / r.planner_ms * 1e3)
+    assert one_shot_rate > 0
+    record = network_record(r)
+    assert record["small_flops"]["ratio"] == r.small_flops.ratio
+    assert record["large_flops_current"]["ratio"] == r.large_flops_current.ratio
+    assert r.small_flops_current.perception_gflop < r.small_flops.perception_gflop
+    assert record["gflops_per_s"]["planner"] == planner_rate
+    assert record["planner_ops"] == r.planner_ops
 
 
 def test_dispatched_ops_counts_the_calls_made_from_python() -> None:
