@@ -10,9 +10,10 @@ one (the spatial cross-attention is told the most BEV queries one camera sees, a
 percent of the products).
 
 The arithmetic ratio (P + F_iterative) / (P + F_one_shot) is what the latency ratio would be
-if every FLOP took the same time. A rewrite that computes the same function cannot lower the
-arithmetic, so unless the planner's small products run faster per FLOP than the perception's
-convolutions (on a CPU they run slower), the latency ratio stays at or above it.
+if every FLOP took the same time. A faster implementation of the same network gets below it
+only by removing products or by running the planner's small products faster per FLOP than
+the perception's convolutions (`ppad bench model` prints the rates it measured: on this
+project's CPU about equal, the planner's slightly slower).
 `current_frame_only` gives the same count for a perception that keeps the previous BEV
 instead of recomputing the temporal queue as `plan` does.
 """
