@@ -42,8 +42,9 @@ def test_the_ratio_is_that_of_equal_flop_rates() -> None:
 
 
 def test_stage_flops_of_a_small_config() -> None:
-    """The iterative planner does more arithmetic than the one-shot head; half the
-    iterations fewer take from it; the perception is the same for both planners (checked inside)."""
+    """The iterative planner does more arithmetic than the one-shot head, and less with half
+    the iterations (still more than the head); the perception is the same for both planners
+    (checked inside `stage_flops`)."""
     cfg = load_config(TINY, TrainConfig, [*SMALL, *SHAPES])
     batch = synthetic_inputs(cfg, 1)
     f = stage_flops(cfg, "small", batch)
